@@ -11,6 +11,9 @@ import sys
 
 COMMANDS: dict[str, tuple[str, str]] = {
     # name: (module, one-line help)
+    "dataset": ("simulator.dataset.cli", "Generate the synthetic spot data set (paper Section 2.2)"),
+    "model-info": ("estimator.net.cli_info", "Parameters, FLOPs and multiply-adds of the network"),
+    "train": ("estimator.net.cli", "Train the aberration-conditioned network on a data set"),
 }
 
 

@@ -1,0 +1,54 @@
+"""``doublespot train``: train the aberration-conditioned network on a data set folder."""
+from __future__ import annotations
+
+import argparse
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data", required=True, help="data set folder (manifest.json + {split}-NNN.npz)")
+    parser.add_argument("--out", required=True, help="run folder: last.pt, best.pt, train_log.jsonl, curves.png")
+    parser.add_argument("--epochs", type=int, default=20, help="epochs (default 20)")
+    parser.add_argument("--batch", type=int, default=128, help="batch size (default 128)")
+    parser.add_argument("--lr", type=float, default=5e-4, help="peak learning rate after warm-up (default 5e-4)")
+    parser.add_argument("--warmup-epochs", type=float, default=1.0, help="linear warm-up length (default 1)")
+    parser.add_argument("--patience", type=int, default=5, help="early-stopping patience in epochs (default 5)")
+    parser.add_argument("--condition-noise", type=float, default=0.05,
+                        help="gamma of the training prior noise S(1 + gamma eps) (default 0.05)")
+    parser.add_argument("--no-condition", action="store_true", help="ablation: no condition token (net-notoken)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of initialisation, dropout, shuffling, noise")
+    parser.add_argument("--limit", type=int, default=None, help="use only the first N samples of each split")
+    parser.add_argument("--device", default="cpu", help="'cpu' (default) or 'cuda'")
+    parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
+    parser.add_argument("--max-minutes", type=float, default=None,
+                        help="wall-time budget; the run stops at an epoch boundary and can be resumed")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    from estimator.net.model import NetConfig
+    from estimator.net.train import TrainConfig, train
+
+    config = TrainConfig(
+        data_dir=args.data,
+        out_dir=args.out,
+        net=NetConfig(condition=not args.no_condition),
+        epochs=args.epochs,
+        batch_size=args.batch,
+        lr=args.lr,
+        warmup_epochs=args.warmup_epochs,
+        patience=args.patience,
+        condition_noise=args.condition_noise,
+        seed=args.seed,
+        limit=args.limit,
+        device=args.device,
+        threads=args.threads,
+        max_minutes=args.max_minutes,
+        progress=not args.no_progress,
+    )
+    result = train(config, resume=args.resume)
+    print(
+        f"{result.stop_reason}: {result.epochs_done} epochs, best validation RMSE {result.best_val_rmse_px:.4g} px "
+        f"at epoch {result.best_epoch + 1}, {result.wall_s / 60:.1f} min; checkpoints in {result.out_dir}"
+    )
+    return 0

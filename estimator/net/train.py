@@ -1,0 +1,360 @@
+"""Training of the aberration-conditioned network (paper Section 2.4, Table 1), bounded for a CPU.
+
+What follows the paper: MSE loss on the bias (eq. 5), AdamW (0.9, 0.999), weight decay 1e-4, batch 128,
+cosine annealing, early stopping on the validation RMSE, and dynamic Gaussian noise on the Seidel
+condition, ``S -> S (1 + gamma eps)`` with ``eps ~ N(0, 1)`` drawn afresh for every sample and every
+step, ``gamma = 0.05``: the same parametrisation as the paper's prior perturbation (eq. 8), where
+"10 % prior error" is ``gamma = 0.1``.
+
+What differs, so that a run converges on two CPU cores in a bounded time: a linear warm-up over
+``warmup_epochs`` to a higher peak learning rate (default 5e-4, the paper: 1e-4), then a cosine decay to
+``final_lr`` over the remaining steps (stepped per batch rather than per epoch); tens of epochs and a
+patience of a few epochs (the paper: 5000 and 200); an optional wall-time budget.
+
+Randomness: model initialisation and dropout use the global torch generator inside
+:func:`torch.random.fork_rng`, seeded from ``seed`` and saved in every checkpoint; shuffling and the
+condition noise use their own :class:`torch.Generator`. A run resumed from ``last.pt`` on the same
+device and thread count therefore continues bit-exactly.
+"""
+from __future__ import annotations
+
+import json
+import math
+import platform
+import time
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from estimator.net.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
+from estimator.net.data import SpotTensors, fit_normalisation, load_split, manifest_hash
+from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation
+from estimator.net.size import count_parameters
+
+LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "train_log.jsonl", "curves.png"
+# Fields that may change when a run is resumed; everything else comes from the checkpoint.
+RUNTIME_FIELDS = ("device", "threads", "max_minutes", "progress")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Everything a training run depends on. Learning rates are per optimizer step; epochs are passes
+    over the (possibly limited) training split."""
+
+    data_dir: str
+    out_dir: str
+    net: NetConfig = field(default_factory=NetConfig)
+    epochs: int = 20
+    batch_size: int = 128
+    lr: float = 5e-4
+    final_lr: float = 1e-6
+    warmup_epochs: float = 1.0
+    weight_decay: float = 1e-4
+    betas: tuple[float, float] = (0.9, 0.999)
+    condition_noise: float = 0.05
+    patience: int = 5
+    seed: int = 0
+    limit: int | None = None
+    device: str = "cpu"
+    threads: int | None = None
+    max_minutes: float | None = None
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
+        checks = {
+            "epochs": self.epochs >= 1,
+            "batch_size": self.batch_size >= 1,
+            "lr": 0.0 < self.lr < 1.0,
+            "final_lr": 0.0 <= self.final_lr <= self.lr,
+            "warmup_epochs": 0.0 <= self.warmup_epochs <= self.epochs,
+            "weight_decay": self.weight_decay >= 0.0,
+            "betas": len(self.betas) == 2 and all(0.0 <= b < 1.0 for b in self.betas),
+            "condition_noise": 0.0 <= self.condition_noise < 1.0,
+            "patience": self.patience >= 1,
+            "limit": self.limit is None or self.limit >= 1,
+            "threads": self.threads is None or self.threads >= 1,
+            "max_minutes": self.max_minutes is None or self.max_minutes > 0.0,
+            "device": self.device == "cpu" or self.device.startswith("cuda"),
+        }
+        allowed = {
+            "epochs": ">= 1", "batch_size": ">= 1", "lr": "in (0, 1)", "final_lr": "in [0, lr]",
+            "warmup_epochs": "in [0, epochs]", "weight_decay": ">= 0", "betas": "two values in [0, 1)",
+            "condition_noise": "in [0, 1)", "patience": ">= 1", "limit": ">= 1 or None",
+            "threads": ">= 1 or None", "max_minutes": "> 0 or None", "device": "'cpu' or 'cuda[:k]'",
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"TrainConfig.{name} = {getattr(self, name)!r}: must be {allowed[name]}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> "TrainConfig":
+        values = dict(values)
+        values["net"] = NetConfig.from_dict(values["net"])
+        return cls(**values)
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """Outcome of :func:`train`: the run folder, why it stopped and the best validation RMSE (px)."""
+
+    out_dir: Path
+    epochs_done: int
+    stop_reason: str
+    best_epoch: int
+    best_val_rmse_px: float
+    wall_s: float
+
+
+def lr_factor(step: int, warmup_steps: int, total_steps: int, final_ratio: float) -> float:
+    """Learning-rate multiplier: linear warm-up from 0 to 1 over ``warmup_steps``, then half a cosine
+    from 1 to ``final_ratio`` at ``total_steps``."""
+    if step < warmup_steps:
+        return (step + 1) / warmup_steps
+    progress = min(1.0, (step - warmup_steps) / max(1, total_steps - warmup_steps))
+    return final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
+
+
+def perturb_condition(seidel: torch.Tensor, gamma: float, generator: torch.Generator) -> torch.Tensor:
+    """Dynamic condition noise ``S (1 + gamma eps)``, ``eps ~ N(0, 1)`` per coefficient (paper eq. 8 form)."""
+    if gamma == 0.0:
+        return seidel
+    eps = torch.randn(seidel.shape, generator=generator, device=generator.device, dtype=seidel.dtype)
+    return seidel * (1.0 + gamma * eps.to(seidel.device))
+
+
+def bias_loss(pred_px: torch.Tensor, bias_px: torch.Tensor, scale_px: torch.Tensor) -> torch.Tensor:
+    """Paper eq. 5 in units of ``scale_px``: mean over samples of ``dx^2 + dy^2``."""
+    return ((pred_px - bias_px) / scale_px).pow(2).sum(dim=1).mean()
+
+
+@torch.no_grad()
+def rmse_px(model: AberrationConditionedNet, data: SpotTensors, batch_size: int = 1024) -> float:
+    """Radial RMSE in pixels, ``sqrt(mean(ex^2 + ey^2))``, of the predicted bias on ``data`` (eval mode)."""
+    was_training = model.training
+    model.eval()
+    total = torch.zeros((), dtype=torch.float64)
+    for start in range(0, len(data), batch_size):
+        pred = model(data.windows[start : start + batch_size], data.seidel[start : start + batch_size])
+        err = (pred - data.bias_px[start : start + batch_size]).to(torch.float64)
+        total += err.pow(2).sum().cpu()
+    model.train(was_training)
+    return math.sqrt(float(total) / max(1, len(data)))
+
+
+def _device(name: str) -> torch.device:
+    if name.startswith("cuda") and not torch.cuda.is_available():
+        raise ValueError(f"device = {name!r}: CUDA is not available on this machine; use 'cpu'")
+    return torch.device(name)
+
+
+def _write_curves(history: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    epochs = [h["epoch"] + 1 for h in history]
+    fig, (ax_loss, ax_rmse) = plt.subplots(1, 2, figsize=(10, 4))
+    ax_loss.semilogy(epochs, [h["train_loss"] for h in history], "o-")
+    ax_loss.set(xlabel="epoch", ylabel="training loss (MSE / bias_scale^2)", title="Loss (eq. 5)")
+    ax_rmse.semilogy(epochs, [h["train_rmse_px"] for h in history], "o-", label="train (dropout on)")
+    ax_rmse.semilogy(epochs, [h["val_rmse_px"] for h in history], "s-", label="validation")
+    ax_rmse.set(xlabel="epoch", ylabel="bias RMSE (px)", title="RMSE of the predicted CoG bias")
+    ax_rmse.legend()
+    for ax in (ax_loss, ax_rmse):
+        ax.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _log(path: Path, record: dict[str, Any]) -> None:
+    with path.open("a") as f:
+        f.write(json.dumps(record) + "\n")
+
+
+def train(config: TrainConfig, resume: bool = False) -> TrainResult:
+    """Train (or resume) a run in ``config.out_dir``; see the module docstring for the recipe.
+
+    Writes ``last.pt`` after every epoch, ``best.pt`` whenever the validation RMSE improves,
+    ``train_log.jsonl`` (one JSON record per event: start/resume with device, torch version, threads
+    and config; every epoch; end) and ``curves.png``. With ``resume`` the configuration stored in
+    ``last.pt`` is used, except the runtime fields (device, threads, max_minutes, progress) of ``config``.
+    The wall-time budget is checked before each epoch after the first of a session, with the last epoch's
+    duration, so a run stops at an epoch boundary and remains resumable.
+    """
+    out_dir = Path(config.out_dir)
+    state = None
+    if resume:
+        state = load_checkpoint(out_dir / LAST)
+        stored = TrainConfig.from_dict(state["train_config"])
+        config = replace(stored, **{name: getattr(config, name) for name in RUNTIME_FIELDS})
+    device = _device(config.device)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    previous_threads = torch.get_num_threads()
+    if config.threads is not None:
+        torch.set_num_threads(config.threads)
+    fork_devices = [device.index or 0] if device.type == "cuda" else []
+    try:
+        with torch.random.fork_rng(devices=fork_devices):
+            return _run(config, state, device, out_dir)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir: Path) -> TrainResult:
+    from tqdm.auto import tqdm
+
+    session_start = time.perf_counter()
+    data_hash = manifest_hash(config.data_dir)
+    if state is not None and state["manifest_hash"] != data_hash:
+        raise ValueError(
+            f"data_dir = {config.data_dir!r}: manifest hash {data_hash[:12]} differs from the checkpoint's "
+            f"{state['manifest_hash'][:12]}"
+        )
+    train_set = load_split(config.data_dir, "train", config.limit)
+    val_set = load_split(config.data_dir, "val", config.limit)
+    normalisation = (
+        Normalisation(**state["normalisation"]) if state is not None else fit_normalisation(train_set)
+    )
+    train_set, val_set = train_set.to(device), val_set.to(device)
+
+    torch.manual_seed(config.seed)
+    model = AberrationConditionedNet(config.net, normalisation).to(device)
+    optimizer = torch.optim.AdamW(
+        model.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay
+    )
+    steps_per_epoch = math.ceil(len(train_set) / config.batch_size)
+    warmup_steps = max(1, round(config.warmup_epochs * steps_per_epoch)) if config.warmup_epochs > 0 else 0
+    total_steps = config.epochs * steps_per_epoch
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda step: lr_factor(step, warmup_steps, total_steps, config.final_lr / config.lr)
+    )
+    shuffle_gen = torch.Generator().manual_seed(config.seed + 1)
+    noise_gen = torch.Generator(device=device).manual_seed(config.seed + 2)
+
+    start_epoch, best_rmse, best_epoch, bad_epochs, history, wall_before = 0, math.inf, -1, 0, [], 0.0
+    if state is not None:
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        torch.set_rng_state(state["rng"]["torch"])
+        if device.type == "cuda" and state["rng"].get("cuda") is not None:
+            torch.cuda.set_rng_state(state["rng"]["cuda"], device)
+        shuffle_gen.set_state(state["rng"]["shuffle"])
+        noise_gen.set_state(state["rng"]["noise"])
+        start_epoch = state["epoch"] + 1
+        best_rmse, best_epoch, bad_epochs = state["best_val_rmse_px"], state["best_epoch"], state["bad_epochs"]
+        history, wall_before = list(state["history"]), state["wall_s"]
+
+    log_path = out_dir / LOG
+    _log(log_path, {
+        "event": "resume" if state is not None else "start",
+        "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "device": str(device),
+        "device_name": torch.cuda.get_device_name(device) if device.type == "cuda" else platform.processor()
+        or platform.machine(),
+        "torch": torch.__version__,
+        "threads": torch.get_num_threads(),
+        "start_epoch": start_epoch,
+        "n_train": len(train_set),
+        "n_val": len(val_set),
+        "parameters": count_parameters(model),
+        "manifest_hash": data_hash,
+        "normalisation": normalisation.to_dict(),
+        "config": config.to_dict(),
+    })
+
+    stop_reason, last_epoch_s, epoch = "epochs", 0.0, start_epoch - 1
+    budget_s = None if config.max_minutes is None else 60.0 * config.max_minutes
+    for epoch in range(start_epoch, config.epochs):
+        elapsed = time.perf_counter() - session_start
+        if budget_s is not None and epoch > start_epoch and elapsed + last_epoch_s > budget_s:
+            stop_reason, epoch = "time", epoch - 1
+            break
+        epoch_start = time.perf_counter()
+        model.train()
+        order = torch.randperm(len(train_set), generator=shuffle_gen).to(device)
+        loss_sum, sq_err_px, seen = 0.0, 0.0, 0
+        bar = tqdm(range(steps_per_epoch), desc=f"epoch {epoch + 1}/{config.epochs}", disable=not config.progress,
+                   leave=False)
+        for step in bar:
+            idx = order[step * config.batch_size : (step + 1) * config.batch_size]
+            bias = train_set.bias_px[idx]
+            pred = model(train_set.windows[idx], perturb_condition(train_set.seidel[idx], config.condition_noise,
+                                                                   noise_gen))
+            loss = bias_loss(pred, bias, model.bias_scale_px)
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+            scheduler.step()
+            n = len(idx)
+            loss_sum += float(loss) * n
+            sq_err_px += float(loss) * float(model.bias_scale_px) ** 2 * n
+            seen += n
+            bar.set_postfix(loss=f"{loss_sum / seen:.4g}", val_rmse=f"{history[-1]['val_rmse_px']:.4g}"
+                            if history else "-")
+        val_rmse = rmse_px(model, val_set)
+        last_epoch_s = time.perf_counter() - epoch_start
+        record = {
+            "event": "epoch",
+            "epoch": epoch,
+            "train_loss": loss_sum / seen,
+            "train_rmse_px": math.sqrt(sq_err_px / seen),
+            "val_rmse_px": val_rmse,
+            "lr": optimizer.param_groups[0]["lr"],
+            "epoch_s": last_epoch_s,
+            "wall_s": wall_before + time.perf_counter() - session_start,
+        }
+        history.append(record)
+        improved = val_rmse < best_rmse
+        if improved:
+            best_rmse, best_epoch, bad_epochs = val_rmse, epoch, 0
+        else:
+            bad_epochs += 1
+        checkpoint = {
+            "format": CHECKPOINT_FORMAT,
+            "model": model.state_dict(),
+            "net_config": config.net.to_dict(),
+            "normalisation": normalisation.to_dict(),
+            "train_config": config.to_dict(),
+            "manifest_hash": data_hash,
+            "epoch": epoch,
+            "optimizer": optimizer.state_dict(),
+            "scheduler": scheduler.state_dict(),
+            "rng": {
+                "torch": torch.get_rng_state(),
+                "cuda": torch.cuda.get_rng_state(device) if device.type == "cuda" else None,
+                "shuffle": shuffle_gen.get_state(),
+                "noise": noise_gen.get_state(),
+            },
+            "best_val_rmse_px": best_rmse,
+            "best_epoch": best_epoch,
+            "bad_epochs": bad_epochs,
+            "history": history,
+            "wall_s": record["wall_s"],
+            "torch_version": torch.__version__,
+        }
+        save_checkpoint(checkpoint, out_dir / LAST)
+        if improved:
+            save_checkpoint(checkpoint, out_dir / BEST)
+        _log(log_path, record)
+        _write_curves(history, out_dir / CURVES)
+        if config.progress:
+            tqdm.write(f"epoch {epoch + 1}: loss {record['train_loss']:.4g}, val RMSE {val_rmse:.4g} px "
+                       f"(best {best_rmse:.4g} at {best_epoch + 1}), {last_epoch_s:.0f} s")
+        if bad_epochs >= config.patience:
+            stop_reason = "early_stop"
+            break
+
+    wall_s = wall_before + time.perf_counter() - session_start
+    _log(log_path, {"event": "end", "reason": stop_reason, "epochs_done": epoch + 1, "best_epoch": best_epoch,
+                    "best_val_rmse_px": best_rmse, "wall_s": wall_s})
+    return TrainResult(out_dir=out_dir, epochs_done=epoch + 1, stop_reason=stop_reason, best_epoch=best_epoch,
+                       best_val_rmse_px=best_rmse, wall_s=wall_s)

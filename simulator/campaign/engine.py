@@ -1,0 +1,335 @@
+"""Run a campaign: render frames ``start .. start + n_frames - 1`` into a folder, resumably.
+
+Each frame is rendered by ``render_frame(i) -> (image, truth)`` and written by the process that rendered
+it (so EXR encoding runs in parallel too) to ``DIR/frame_XXXXXX.exr`` atomically; the driver process alone
+writes ``DIR/manifest.json`` (:mod:`simulator.campaign.manifest`) after every finished frame.  A rerun
+skips the frames whose file matches its recorded SHA-256 and redoes every other one (missing, corrupt,
+truncated, or left as a temporary file by a crash).
+
+``render_frame`` must draw all its randomness from ``frame_rng(seed, i)``: then frame ``i`` is the same
+file whatever order, process or machine renders it, and serial, process-pool and Dask runs give
+byte-identical folders.
+"""
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import fcntl
+import multiprocessing
+import os
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from simulator.campaign.manifest import (
+    MAX_FRAMES,
+    CampaignIdentity,
+    CampaignMismatchError,
+    FrameRecord,
+    Manifest,
+    file_sha256,
+    frame_name,
+)
+from simulator.io import (
+    FrameFormatError,
+    compression_name,
+    read_frame,
+    remove_partials,
+    software_version,
+    write_frame,
+)
+
+__all__ = ["CampaignSummary", "render_and_write", "run_campaign", "verify_campaign"]
+
+RenderFrame = Callable[[int], tuple[Any, Mapping[str, Any]]]
+_LOCK_NAME = ".campaign.lock"
+_worker_render: RenderFrame | None = None
+
+
+@dataclass(frozen=True)
+class CampaignSummary:
+    """What one :func:`run_campaign` call did (frame indices, ascending).
+
+    ``rendered`` lists every frame rendered in this call; ``redone`` the subset whose file was there
+    but missing from the manifest, corrupt, truncated or left partial by a crash; ``skipped`` the frames
+    already complete; ``adopted`` the complete, readable frames of this campaign found on disk without a
+    manifest entry (recorded, not re-rendered).  ``partials_removed`` names the final files whose
+    leftover temporary files were deleted.
+    """
+
+    out_dir: Path
+    rendered: tuple[int, ...]
+    skipped: tuple[int, ...]
+    redone: tuple[int, ...]
+    adopted: tuple[int, ...]
+    partials_removed: tuple[str, ...]
+
+
+def _stamp(truth: Any, identity: CampaignIdentity, index: int) -> dict[str, Any]:
+    if not isinstance(truth, Mapping):
+        raise ValueError(f"render_frame({index}) returned truth of type {type(truth).__name__}; "
+                         "expected a mapping")
+    out = dict(truth)
+    for key, value in (("scene_hash", identity.scene_hash), ("seed", identity.seed),
+                       ("frame_index", index), ("software_version", identity.software_version)):
+        if key in out and out[key] != value:
+            raise ValueError(f"render_frame({index}) returned truth {key}={out[key]!r}, but the "
+                             f"campaign has {key}={value!r}")
+        out[key] = value
+    return out
+
+
+def render_and_write(render_frame: RenderFrame, index: int, out_dir: str | os.PathLike,
+                     identity: CampaignIdentity) -> FrameRecord:
+    """Render frame ``index``, stamp the campaign identity into its truth and write it atomically.
+
+    This is the unit of work sent to a process pool or a Dask worker; the worker must see ``out_dir``
+    (a shared file system on a cluster).  Truth fields ``scene_hash``, ``seed``, ``frame_index`` and
+    ``software_version`` are filled in; if ``render_frame`` already set one, it must agree.
+    """
+    result = render_frame(index)
+    if not isinstance(result, tuple) or len(result) != 2:
+        raise ValueError(f"render_frame({index}) must return (image, truth), got {type(result).__name__}")
+    image, truth = result
+    name = frame_name(index)
+    path = Path(out_dir) / name
+    sha = write_frame(path, image, _stamp(truth, identity, index), channel=identity.channel,
+                      compression=identity.compression)
+    return FrameRecord(index=index, file=name, sha256=sha, bytes=path.stat().st_size)
+
+
+def _init_worker(render_frame: RenderFrame) -> None:
+    global _worker_render
+    _worker_render = render_frame
+
+
+def _pool_task(index: int, out_dir: str, identity: CampaignIdentity) -> FrameRecord:
+    if _worker_render is None:
+        raise RuntimeError("process-pool worker started without its render_frame")
+    return render_and_write(_worker_render, index, out_dir, identity)
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path) -> Iterator[None]:
+    with open(folder / _LOCK_NAME, "a") as fh:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError as exc:
+            raise RuntimeError(f"another campaign run holds {str(folder)!r}; one driver per folder") from exc
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def _adoptable(path: Path, identity: CampaignIdentity, index: int) -> bool:
+    """Whether an unrecorded file is a complete frame of this campaign; raise if another campaign's."""
+    try:
+        _, truth = read_frame(path, channel=identity.channel)
+    except FrameFormatError:
+        return False
+    theirs = {key: truth.get(key) for key in ("scene_hash", "seed", "software_version")}
+    ours = {"scene_hash": identity.scene_hash, "seed": identity.seed,
+            "software_version": identity.software_version}
+    if theirs != ours or truth.get("frame_index") != index:
+        raise CampaignMismatchError(
+            f"{str(path)!r} is frame {truth.get('frame_index')!r} of another campaign ({theirs}); this run "
+            f"is {ours}, frame {index}. Nothing was changed; use a new folder.")
+    return True
+
+
+def _validate(n_frames: Any, start: Any, workers: Any, scene_hash: Any, seed: Any, executor: Any,
+              render_frame: Any) -> None:
+    def count(name: str, value: Any, low: int) -> None:
+        if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            raise ValueError(f"{name}={value!r} must be an int >= {low}")
+
+    count("n_frames", n_frames, 0)
+    count("start", start, 0)
+    count("workers", workers, 1)
+    count("seed", seed, 0)
+    if start + n_frames > MAX_FRAMES:
+        raise ValueError(f"start + n_frames = {start + n_frames} must be <= {MAX_FRAMES} (six-digit names)")
+    if not isinstance(scene_hash, str) or not scene_hash:
+        raise ValueError(f"scene_hash={scene_hash!r} must be a non-empty str")
+    if executor is not None and workers != 1:
+        raise ValueError(f"workers={workers} and an executor were both given; the executor sets the "
+                         "parallelism, leave workers=1")
+    if not callable(render_frame):
+        raise ValueError(f"render_frame={render_frame!r} must be callable as render_frame(i)")
+
+
+def _plan(manifest: Manifest, out: Path, identity: CampaignIdentity, indices: range,
+          ) -> tuple[list[int], list[int], list[int], list[FrameRecord]]:
+    """Sort the requested frames into skipped, to render, redone (subset) and adopted records."""
+    skipped, todo, redone, adopted = [], [], [], []
+    for index in indices:
+        name = frame_name(index)
+        path = out / name
+        entry = manifest.frames.get(name)
+        if not path.is_file():
+            if entry is not None:
+                redone.append(index)
+            todo.append(index)
+        elif entry is not None and file_sha256(path) == entry["sha256"]:
+            skipped.append(index)
+        elif entry is None and _adoptable(path, identity, index):
+            adopted.append(FrameRecord(index, name, file_sha256(path), path.stat().st_size))
+        else:
+            redone.append(index)
+            todo.append(index)
+    return skipped, todo, redone, adopted
+
+
+def _run_parallel(submit: Callable[[int], cf.Future], todo: list[int], done: Callable[[FrameRecord], None],
+                  ) -> None:
+    futures = [submit(index) for index in todo]
+    handled = set()
+    try:
+        for future in cf.as_completed(futures):
+            handled.add(future)
+            done(future.result())
+    except BaseException:
+        for future in futures:
+            future.cancel()
+        cf.wait(futures)
+        for future in futures:
+            if future not in handled and not future.cancelled() and future.exception() is None:
+                done(future.result())
+        raise
+
+
+def run_campaign(render_frame: RenderFrame, n_frames: int, out_dir: str | os.PathLike, start: int = 0,
+                 workers: int = 1, *, scene_hash: str, seed: int, progress: bool = True,
+                 executor: cf.Executor | None = None, channel: str = "Y", compression: str = "ZIP",
+                 mp_context: str = "spawn") -> CampaignSummary:
+    """Render frames ``start, ..., start + n_frames - 1`` of a campaign into ``out_dir``, resumably.
+
+    Parameters
+    ----------
+    render_frame
+        ``render_frame(i) -> (image, truth)``: image a 2-D array ``[row, col]`` (stored as float32),
+        truth a mapping with the ``spots`` of :mod:`simulator.io.truth`.  Its randomness must derive only
+        from ``frame_rng(seed, i)``.  For ``workers > 1`` or an ``executor`` it must be picklable; in a
+        process pool it is sent once per worker process.
+    n_frames, start
+        The frame range; frame indices are below 1_000_000.
+    out_dir
+        Campaign folder, created if needed.  It receives ``frame_XXXXXX.exr`` and ``manifest.json``.
+    workers
+        Processes of a local pool (``concurrent.futures.ProcessPoolExecutor`` with the
+        ``mp_context`` start method; ``fork`` is not offered, as Dr.Jit's LLVM threads do not survive
+        it).  1 renders in this process.
+    scene_hash, seed
+        Campaign identity together with the software version, ``channel`` and ``compression``; a
+        folder holding another identity is refused.
+    progress
+        Show a tqdm progress bar (on stderr).
+    executor
+        Any ``concurrent.futures.Executor`` to render on instead of a local pool, e.g. a Dask
+        cluster's (:func:`simulator.campaign.cluster.dask_executor`); its workers must see ``out_dir``.
+    channel, compression
+        EXR channel name and lossless compression (see :func:`simulator.io.write_frame`).
+    mp_context
+        ``"spawn"`` or ``"forkserver"``.
+
+    Returns
+    -------
+    CampaignSummary
+        Which frames were rendered, skipped, redone and adopted.
+
+    Raises
+    ------
+    CampaignMismatchError
+        If ``out_dir`` holds another campaign's manifest or frames (nothing is changed).
+    ValueError
+        For invalid arguments (named with their value and allowed range).
+    RuntimeError
+        If another run holds the folder.
+    Exception
+        Whatever ``render_frame`` raised; the frames finished before it are recorded and the manifest's
+        status is ``"interrupted"``, so a rerun resumes.
+    """
+    _validate(n_frames, start, workers, scene_hash, seed, executor, render_frame)
+    if mp_context not in ("spawn", "forkserver"):
+        raise ValueError(f"mp_context={mp_context!r} must be 'spawn' or 'forkserver'")
+    identity = CampaignIdentity(scene_hash=scene_hash, seed=seed, software_version=software_version(),
+                                channel=channel, compression=compression_name(compression))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    with _folder_lock(out):
+        manifest = Manifest.load(out)
+        if manifest is None:
+            manifest = Manifest(identity)
+        else:
+            manifest.check_identity(identity, out)
+        skipped, todo, redone, adopted = _plan(manifest, out, identity, range(start, start + n_frames))
+        partials = remove_partials(out)
+        redone_set = set(redone) | {i for i in todo if frame_name(i) in partials}
+        for record in adopted:
+            manifest.record(record)
+        for index in todo:
+            manifest.forget(frame_name(index))
+        manifest.request(start, start + n_frames)
+        manifest.status = "running"
+        manifest.save(out)
+
+        bar = tqdm(total=n_frames, initial=n_frames - len(todo), unit="frame", desc=out.name,
+                   disable=not progress)
+        rendered: list[int] = []
+
+        def done(record: FrameRecord) -> None:
+            manifest.record(record)
+            manifest.save(out)
+            rendered.append(record.index)
+            bar.update(1)
+
+        try:
+            if executor is None and workers == 1:
+                for index in todo:
+                    done(render_and_write(render_frame, index, out, identity))
+            elif executor is not None:
+                _run_parallel(lambda i: executor.submit(render_and_write, render_frame, i, str(out), identity),
+                              todo, done)
+            elif todo:
+                with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)),
+                                            mp_context=multiprocessing.get_context(mp_context),
+                                            initializer=_init_worker, initargs=(render_frame,)) as pool:
+                    _run_parallel(lambda i: pool.submit(_pool_task, i, str(out), identity), todo, done)
+        except BaseException:
+            manifest.status = "interrupted"
+            manifest.save(out)
+            raise
+        finally:
+            bar.close()
+        manifest.status = "complete" if manifest.n_done() == len(manifest.requested_indices()) else "running"
+        manifest.save(out)
+    return CampaignSummary(out_dir=out, rendered=tuple(sorted(rendered)), skipped=tuple(skipped),
+                           redone=tuple(sorted(redone_set)),
+                           adopted=tuple(r.index for r in adopted), partials_removed=tuple(partials))
+
+
+def verify_campaign(out_dir: str | os.PathLike) -> dict[str, str]:
+    """Check every frame the manifest of ``out_dir`` records; return ``{file: problem}`` (empty if all good).
+
+    A problem is ``"missing"`` or ``"sha256 mismatch"``; requested frames without an entry are
+    ``"not rendered"``.
+    """
+    out = Path(out_dir)
+    manifest = Manifest.load(out)
+    if manifest is None:
+        raise FileNotFoundError(f"no campaign manifest in {str(out)!r}")
+    problems = {}
+    for name, entry in sorted(manifest.frames.items()):
+        path = out / name
+        if not path.is_file():
+            problems[name] = "missing"
+        elif file_sha256(path) != entry["sha256"]:
+            problems[name] = "sha256 mismatch"
+    for index in manifest.requested_indices():
+        if frame_name(index) not in manifest.frames:
+            problems[frame_name(index)] = "not rendered"
+    return problems

@@ -1,0 +1,96 @@
+"""Configuration of the synthetic data set (paper Section 2.2 and Table 1), frozen and validated."""
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from ..detector.snr import DEFAULT_BACKGROUND_E, DEFAULT_READ_NOISE_E
+from ..optics import Numerics
+
+__all__ = ["DatasetConfig", "SPLITS"]
+
+SPLITS = ("train", "val", "test")
+
+
+def _positive(name: str, value: float, hi: float = math.inf) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0 < value <= hi):
+        raise ValueError(f"{name} must be in (0, {hi}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class DatasetConfig:
+    """What the data set draws and how the spots are sampled.
+
+    Parameters
+    ----------
+    n : int
+        Total samples (>= 3), split by ``split_fractions`` (train, val, test; paper 7 : 1.5 : 1.5).
+    seed : int
+        Master seed (>= 0); sample ``i`` draws only from ``SeedSequence([seed, i])``.
+    seidel_range_rad : float
+        Each Seidel coefficient is uniform in ``[-seidel_range_rad, +seidel_range_rad]`` (paper: 4 pi).
+    snr_db_range : (float, float)
+        Peak SNR (``simulator.detector.snr``) uniform in this range, dB (paper: 5 to 30).
+    translation_px : float
+        Truth position uniform within +- this of the window centre ``(window - 1) / 2`` per axis.
+    window : int
+        Window size, pixels (paper: 32).
+    pixels_per_lambda_f_over_d, w0_over_r, stop
+        Spot sampling (see ``docs/dataset.md`` for why the paper's physical numbers are not used).
+    background_e, read_noise_e : float
+        Background e- per pixel and read noise e- rms (``docs/noise.md``).
+    shard_size : int
+        Samples per shard file.
+    numerics : Numerics
+        Spot-model accuracy knobs.
+    """
+
+    n: int = 50_000
+    seed: int = 0
+    split_fractions: tuple[float, float, float] = (0.7, 0.15, 0.15)
+    seidel_range_rad: float = 4 * math.pi
+    snr_db_range: tuple[float, float] = (5.0, 30.0)
+    translation_px: float = 5.0
+    window: int = 32
+    pixels_per_lambda_f_over_d: float = 1.5
+    w0_over_r: float = 0.4
+    stop: bool = False
+    background_e: float = DEFAULT_BACKGROUND_E
+    read_noise_e: float = DEFAULT_READ_NOISE_E
+    shard_size: int = 5_000
+    numerics: Numerics = field(default_factory=Numerics)
+
+    def __post_init__(self) -> None:
+        if isinstance(self.n, bool) or not isinstance(self.n, int) or not 3 <= self.n <= 10_000_000:
+            raise ValueError(f"n must be an integer in [3, 10000000], got {self.n!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
+        fr = tuple(float(f) for f in self.split_fractions)
+        if len(fr) != 3 or any(not (0 < f < 1) for f in fr) or abs(sum(fr) - 1) > 1e-9:
+            raise ValueError(f"split_fractions must be three numbers in (0, 1) summing to 1, got {self.split_fractions!r}")
+        _positive("seidel_range_rad", self.seidel_range_rad, 100.0)
+        lo, hi = self.snr_db_range
+        if not (math.isfinite(lo) and math.isfinite(hi) and -20 <= lo <= hi <= 80):
+            raise ValueError(f"snr_db_range must satisfy -20 <= lo <= hi <= 80 dB, got {self.snr_db_range!r}")
+        if isinstance(self.window, bool) or not isinstance(self.window, int) or not 4 <= self.window <= 512:
+            raise ValueError(f"window must be an integer in [4, 512], got {self.window!r}")
+        if not (isinstance(self.translation_px, (int, float)) and 0 <= self.translation_px < self.window / 2):
+            raise ValueError(f"translation_px must be in [0, window/2 = {self.window / 2}), got {self.translation_px!r}")
+        if not (isinstance(self.background_e, (int, float)) and 0 <= self.background_e < 1e9):
+            raise ValueError(f"background_e must be in [0, 1e9) e- per pixel, got {self.background_e!r}")
+        if not (isinstance(self.read_noise_e, (int, float)) and 0 <= self.read_noise_e < 1e6):
+            raise ValueError(f"read_noise_e must be in [0, 1e6) e- rms, got {self.read_noise_e!r}")
+        if isinstance(self.shard_size, bool) or not isinstance(self.shard_size, int) or self.shard_size < 1:
+            raise ValueError(f"shard_size must be a positive integer, got {self.shard_size!r}")
+
+    def split_sizes(self) -> dict[str, int]:
+        """Samples per split; rounding leftovers go to train."""
+        val = int(round(self.n * self.split_fractions[1]))
+        test = int(round(self.n * self.split_fractions[2]))
+        return {"train": self.n - val - test, "val": val, "test": test}
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["split_fractions"] = list(self.split_fractions)
+        d["snr_db_range"] = list(self.snr_db_range)
+        return d

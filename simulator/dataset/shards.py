@@ -1,0 +1,76 @@
+"""Byte-reproducible ``.npz`` shards and their loading.
+
+``numpy.savez`` stamps each zip member with the current time, so two runs with the same seed would differ
+in bytes; :func:`write_shard` writes the same format with a fixed timestamp, atomically.
+"""
+from __future__ import annotations
+
+import hashlib
+import io
+import json
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["write_shard", "load_split", "sha256_of", "write_json_atomic"]
+
+_EPOCH = (1980, 1, 1, 0, 0, 0)
+
+
+def sha256_of(path: str | os.PathLike) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _atomic_bytes(path: Path, data: bytes) -> None:
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    with open(tmp, "wb") as f:
+        f.write(data)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def write_shard(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> str:
+    """Write ``arrays`` as an uncompressed ``.npz`` with fixed member timestamps; return its sha256."""
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_STORED) as zf:
+        for name in sorted(arrays):
+            member = io.BytesIO()
+            np.lib.format.write_array(member, np.ascontiguousarray(arrays[name]), allow_pickle=False)
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_EPOCH)
+            info.external_attr = 0o644 << 16
+            zf.writestr(info, member.getvalue())
+    path = Path(path)
+    _atomic_bytes(path, buf.getvalue())
+    return hashlib.sha256(buf.getvalue()).hexdigest()
+
+
+def write_json_atomic(path: str | os.PathLike, obj) -> None:
+    _atomic_bytes(Path(path), (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+
+
+def load_split(directory: str | os.PathLike, split: str, verify: bool = False) -> dict[str, np.ndarray]:
+    """Concatenate the shards of ``split`` listed in ``directory/manifest.json``.
+
+    With ``verify`` each shard's sha256 is checked against the manifest first.
+    """
+    directory = Path(directory)
+    manifest = json.loads((directory / "manifest.json").read_text())
+    entries = [f for f in manifest["files"] if f["split"] == split]
+    if not entries:
+        raise ValueError(f"split must be one of {sorted({f['split'] for f in manifest['files']})}, got {split!r}")
+    parts: dict[str, list[np.ndarray]] = {}
+    for entry in entries:
+        path = directory / entry["name"]
+        if verify and sha256_of(path) != entry["sha256"]:
+            raise ValueError(f"{path} does not match the sha256 in the manifest: regenerate the data set")
+        with np.load(path, allow_pickle=False) as z:
+            for key in z.files:
+                parts.setdefault(key, []).append(z[key])
+    return {k: np.concatenate(v) for k, v in parts.items()}

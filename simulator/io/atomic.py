@@ -1,0 +1,89 @@
+"""Atomic file writes: a reader never sees a partial file under the final name.
+
+The bytes go to a temporary file in the destination folder (same file system, so the rename is atomic),
+are flushed and ``fsync``-ed, and the temporary file is renamed over the final name with
+:func:`os.replace`; the folder is then ``fsync``-ed so the rename itself survives a power cut.  A crash
+at any point leaves either the old file (or none) or the complete new one under the final name; what it
+can leave behind is a temporary file whose name :func:`is_partial_name` recognises, which
+:func:`remove_partials` clears.
+"""
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["PARTIAL_SUFFIX", "atomic_write_bytes", "is_partial_name", "partial_target", "remove_partials"]
+
+PARTIAL_SUFFIX = ".partial"
+_FILE_MODE = 0o644
+
+
+def is_partial_name(name: str) -> bool:
+    """Whether ``name`` (a bare file name) is a temporary file left by :func:`atomic_write_bytes`."""
+    return name.startswith(".") and name.endswith(PARTIAL_SUFFIX) and name.count(".") >= 3
+
+
+def partial_target(name: str) -> str:
+    """The final file name a temporary file ``.NAME.XXXX.partial`` was going to become."""
+    if not is_partial_name(name):
+        raise ValueError(f"name={name!r} is not a temporary file of an atomic write")
+    return name[1:-len(PARTIAL_SUFFIX)].rsplit(".", 1)[0]
+
+
+def _fsync_dir(folder: Path) -> None:
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temporary file + fsync + :func:`os.replace`).
+
+    Parameters
+    ----------
+    path
+        Final file name; its folder must exist.  An existing file is replaced only once the new
+        content is complete on disk.
+    data
+        The complete file content.
+
+    Raises
+    ------
+    FileNotFoundError
+        If the folder of ``path`` does not exist.
+    """
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=PARTIAL_SUFFIX, dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(tmp, _FILE_MODE)
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    _fsync_dir(folder)
+
+
+def remove_partials(folder: str | os.PathLike) -> list[str]:
+    """Delete the temporary files that interrupted atomic writes left in ``folder``.
+
+    Returns the sorted names of the final files they were meant to become.  Only names matching the
+    pattern of :func:`atomic_write_bytes` (``.NAME.XXXX.partial``) are touched.
+    """
+    folder = Path(folder)
+    targets = []
+    for entry in folder.iterdir():
+        if entry.is_file() and is_partial_name(entry.name):
+            targets.append(partial_target(entry.name))
+            with contextlib.suppress(FileNotFoundError):
+                entry.unlink()
+    return sorted(targets)

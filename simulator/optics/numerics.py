@@ -1,0 +1,69 @@
+"""Accuracy knobs of the spot model, kept apart from the optics (GalSim's ``GSParams`` idea).
+
+The defaults were chosen from the accuracy-versus-time benchmark
+(``scripts/bench_spot_accuracy.py``, results in ``docs/benchmarks/spot-accuracy-vs-time.md``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["Numerics", "SUBPIXEL_RULES", "DTYPES"]
+
+SUBPIXEL_RULES = ("gauss-legendre", "midpoint")
+DTYPES = ("float32", "float64")
+
+
+def _check_int(name: str, value, lo: int, hi: int) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+
+
+def _check_float(name: str, value, lo: float, hi: float) -> None:
+    if not isinstance(value, (int, float)) or not (lo < float(value) <= hi):
+        raise ValueError(f"{name} must be a number in ({lo}, {hi}], got {value!r}")
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """Numerical parameters of :class:`simulator.optics.SpotModel`.
+
+    Parameters
+    ----------
+    pupil_samples : int
+        N, samples across the pupil grid per axis (8 to 1024). Without a stop the grid spans the
+        Gaussian out to ``tail_amplitude``; with a stop it spans the unit disc.
+    subpixel : int
+        q, sample nodes per pixel and axis for the pixel integral (1 to 16).
+    subpixel_rule : {"gauss-legendre", "midpoint"}
+        Gauss-Legendre nodes integrate the band-limited intensity far faster than a midpoint grid.
+    dtype : {"float32", "float64"}
+        Precision of the Dr.Jit evaluation.  float32 keeps the pixel values to ~1e-6 of the peak; the
+        returned array is float64 either way (the benchmark measures the difference).
+    tail_amplitude : float
+        Without a stop, the pupil grid ends where the Gaussian amplitude ``exp(-r^2/w0^2)`` falls to this
+        value (energy beyond it ``tail_amplitude**2``).
+    alias_tolerance : float
+        Largest allowed fraction of the pupil energy whose light, by its local phase gradient, would
+        land outside the alias-free field of the pupil sampling; above it the model raises.
+    batch_size : int
+        Spots evaluated per Dr.Jit launch (memory bound: about ``batch_size * N^2 * 40`` bytes).
+    """
+
+    pupil_samples: int = 96
+    subpixel: int = 2
+    subpixel_rule: str = "gauss-legendre"
+    dtype: str = "float32"
+    tail_amplitude: float = 1e-6
+    alias_tolerance: float = 1e-7
+    batch_size: int = 1024
+
+    def __post_init__(self) -> None:
+        _check_int("pupil_samples", self.pupil_samples, 8, 1024)
+        _check_int("subpixel", self.subpixel, 1, 16)
+        _check_int("batch_size", self.batch_size, 1, 1 << 20)
+        if self.subpixel_rule not in SUBPIXEL_RULES:
+            raise ValueError(f"subpixel_rule must be one of {SUBPIXEL_RULES}, got {self.subpixel_rule!r}")
+        if self.dtype not in DTYPES:
+            raise ValueError(f"dtype must be one of {DTYPES}, got {self.dtype!r}")
+        _check_float("tail_amplitude", self.tail_amplitude, 0.0, 0.1)
+        _check_float("alias_tolerance", self.alias_tolerance, 0.0, 1.0)

@@ -1,0 +1,8 @@
+"""Make ``campaign_helpers`` importable by name, here and in spawned pool/Dask workers (which inherit
+``sys.path``), whatever pytest import mode is in use."""
+import sys
+from pathlib import Path
+
+_HERE = str(Path(__file__).resolve().parent)
+if _HERE not in sys.path:
+    sys.path.insert(0, _HERE)
