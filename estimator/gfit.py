@@ -208,14 +208,16 @@ class GaussianFit(Estimator):
                 break
             d, qa = data[idx], q[idx]
             jtj, jtr, _ = self._normal_equations(d, self._expand(qa))
+            # Marquardt damping lambda diag(J^T J), solved in Jacobi-scaled form: invariant to the units
+            # of each parameter (flux, background, pixels) and better conditioned.
             diag = np.diagonal(jtj, axis1=1, axis2=2)
-            floor = 1e-12 * diag.max(axis=1, keepdims=True) + 1e-300
-            damp = lam[idx, None] * np.maximum(diag, floor)
-            lhs = jtj + damp[:, :, None] * np.eye(jtj.shape[1])
-            finite = np.isfinite(lhs).all(axis=(1, 2)) & np.isfinite(jtr).all(axis=1)
+            d = np.sqrt(np.where(diag > 0, diag, 1.0))
+            lhs = jtj / (d[:, :, None] * d[:, None, :]) + lam[idx, None, None] * np.eye(jtj.shape[1])
+            rhs = jtr / d
+            finite = np.isfinite(lhs).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=1)
             lhs[~finite] = np.eye(jtj.shape[1])
-            jtr[~finite] = 0.0
-            step = np.linalg.solve(lhs, jtr[:, :, None])[:, :, 0]
+            rhs[~finite] = 0.0
+            step = np.linalg.solve(lhs, rhs[:, :, None])[:, :, 0] / d
             move = np.hypot(step[:, 0], step[:, 1])
             scale = np.minimum(1.0, self.max_step_px / np.maximum(move, 1e-300))
             scale = np.minimum(scale, 0.5 / np.maximum(np.abs(step[:, i_ls]).max(axis=1), 1e-300))

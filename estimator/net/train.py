@@ -294,9 +294,9 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             loss.backward()
             optimizer.step()
             scheduler.step()
-            n = len(idx)
-            loss_sum += float(loss) * n
-            sq_err_px += float(loss) * float(model.bias_scale_px) ** 2 * n
+            n, value = len(idx), float(loss.detach())
+            loss_sum += value * n
+            sq_err_px += value * float(model.bias_scale_px) ** 2 * n
             seen += n
             bar.set_postfix(loss=f"{loss_sum / seen:.4g}", val_rmse=f"{history[-1]['val_rmse_px']:.4g}"
                             if history else "-")

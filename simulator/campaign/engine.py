@@ -142,7 +142,7 @@ def _adoptable(path: Path, identity: CampaignIdentity, index: int) -> bool:
 
 
 def _validate(n_frames: Any, start: Any, workers: Any, scene_hash: Any, seed: Any, executor: Any,
-              render_frame: Any) -> None:
+              render_frame: Any, channel: Any) -> None:
     def count(name: str, value: Any, low: int) -> None:
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise ValueError(f"{name}={value!r} must be an int >= {low}")
@@ -153,8 +153,9 @@ def _validate(n_frames: Any, start: Any, workers: Any, scene_hash: Any, seed: An
     count("seed", seed, 0)
     if start + n_frames > MAX_FRAMES:
         raise ValueError(f"start + n_frames = {start + n_frames} must be <= {MAX_FRAMES} (six-digit names)")
-    if not isinstance(scene_hash, str) or not scene_hash:
-        raise ValueError(f"scene_hash={scene_hash!r} must be a non-empty str")
+    for name, value in (("scene_hash", scene_hash), ("channel", channel)):
+        if not isinstance(value, str) or not value:
+            raise ValueError(f"{name}={value!r} must be a non-empty str")
     if executor is not None and workers != 1:
         raise ValueError(f"workers={workers} and an executor were both given; the executor sets the "
                          "parallelism, leave workers=1")
@@ -253,7 +254,7 @@ def run_campaign(render_frame: RenderFrame, n_frames: int, out_dir: str | os.Pat
         Whatever ``render_frame`` raised; the frames finished before it are recorded and the manifest's
         status is ``"interrupted"``, so a rerun resumes.
     """
-    _validate(n_frames, start, workers, scene_hash, seed, executor, render_frame)
+    _validate(n_frames, start, workers, scene_hash, seed, executor, render_frame, channel)
     if mp_context not in ("spawn", "forkserver"):
         raise ValueError(f"mp_context={mp_context!r} must be 'spawn' or 'forkserver'")
     identity = CampaignIdentity(scene_hash=scene_hash, seed=seed, software_version=software_version(),

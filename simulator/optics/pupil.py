@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["BASIS_NAMES", "PupilGrid", "make_pupil_grid", "seidel_coefficients", "phase_gradient",
-           "subpixel_nodes", "alias_energy_fraction"]
+           "subpixel_nodes", "alias_energy_fraction", "AliasCheck", "gradient_basis"]
 
 BASIS_NAMES = ("r4", "r2u", "r2v", "u2-v2", "2uv", "r2", "u", "v")
 _STOP_EDGE_SUPERSAMPLE = 16
@@ -85,17 +85,79 @@ def seidel_coefficients(seidel: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarr
     return np.stack([s1, s2 * c, s2 * s, s3 * c2, s3 * s2_, s4, s5 * c, s5 * s], axis=1)
 
 
+def gradient_basis(grid: PupilGrid) -> np.ndarray:
+    """d(basis)/du and d(basis)/dv, (2, 8, N, N): the phase gradient is linear in the basis weights."""
+    u = grid.coords[None, :]
+    v = grid.coords[:, None]
+    r2 = u * u + v * v
+    one, zero = np.ones_like(r2), np.zeros_like(r2)
+    du = [4 * r2 * u, r2 + 2 * u * u, 2 * u * v, 2 * u * one, 2 * v * one, 2 * u * one, one, zero]
+    dv = [4 * r2 * v, 2 * u * v, r2 + 2 * v * v, -2 * v * one, 2 * u * one, 2 * v * one, zero, one]
+    return np.stack([np.stack(du), np.stack(dv)])
+
+
 def phase_gradient(grid: PupilGrid, coeffs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Gradient (dPhi/du, dPhi/dv) in rad per pupil unit, each (B, N, N), for basis weights (B, 8)."""
-    u = grid.coords[None, None, :]
-    v = grid.coords[None, :, None]
-    r2 = u * u + v * v
-    k = [coeffs[:, i][:, None, None] for i in range(8)]
-    du = k[0] * 4 * r2 * u + k[1] * (r2 + 2 * u * u) + k[2] * 2 * u * v + k[3] * 2 * u + k[4] * 2 * v \
-        + k[5] * 2 * u + k[6]
-    dv = k[0] * 4 * r2 * v + k[1] * 2 * u * v + k[2] * (r2 + 2 * v * v) - k[3] * 2 * v + k[4] * 2 * u \
-        + k[5] * 2 * v + k[7]
+    g = gradient_basis(grid)
+    n = grid.coords.size
+    du = (coeffs @ g[0].reshape(8, -1)).reshape(-1, n, n)
+    dv = (coeffs @ g[1].reshape(8, -1)).reshape(-1, n, n)
     return du, dv
+
+
+class AliasCheck:
+    """Pre-computed form of :func:`alias_energy_fraction` for repeated calls on one grid.
+
+    Only the pupil points that carry the energy matter: the faintest points whose summed energy is below
+    ``neglect`` (a fraction of the total, far below any tolerance) are dropped once, here.  With a Dr.Jit
+    tensor type (``tensor``) the check runs as fused, multi-threaded Dr.Jit kernels in that precision;
+    float32 there is safe because only which side of a bound each landing point falls matters, and the
+    bounds carry a margin of two lambda f / D.
+    """
+
+    def __init__(self, grid: PupilGrid, neglect: float = 1e-12, tensor=None) -> None:
+        energy = (grid.amplitude ** 2).ravel()
+        order = np.argsort(energy)
+        cumulative = np.cumsum(energy[order]) / energy.sum()
+        keep = np.sort(order[cumulative > neglect])
+        g = gradient_basis(grid).reshape(2, 8, -1)
+        self._grad = [np.ascontiguousarray(g[0][:, keep]), np.ascontiguousarray(g[1][:, keep])]
+        self._energy = energy[keep] / energy.sum()
+        self._step = grid.step
+        self._tensor = tensor
+        if tensor is not None:
+            import drjit as dr
+
+            self._dr = dr
+            dt = np.float32 if "64" not in tensor.__name__ else np.float64
+            self._dt = dt
+            self._grad_t = [tensor(x.astype(dt)) for x in self._grad]
+            self._energy_t = tensor(np.ascontiguousarray(self._energy[:, None], dtype=dt))
+
+    def __call__(self, coeffs: np.ndarray, centres: np.ndarray, window: int, p: float) -> np.ndarray:
+        period = 2.0 * p / self._step
+        margin = 2.0 * p
+        # landing positions x_L are safe inside (hi - period + margin, lo + period - margin)
+        lower = [window - 0.5 - centres[:, a] - period + margin for a in (0, 1)]
+        upper = [-0.5 - centres[:, a] + period - margin for a in (0, 1)]
+        scale = p / np.pi
+        if self._tensor is None:
+            bad = np.zeros((coeffs.shape[0], self._energy.size), dtype=bool)
+            for a in (0, 1):
+                x_l = scale * (coeffs @ self._grad[a])
+                bad |= (x_l <= lower[a][:, None]) | (x_l >= upper[a][:, None])
+            return bad.astype(np.float64) @ self._energy
+        dr, T, dt = self._dr, self._tensor, self._dt
+        c = T(np.ascontiguousarray(coeffs * scale, dtype=dt))
+        bad = None
+        for a in (0, 1):
+            x_l = dr.matmul(c, self._grad_t[a])
+            lo = T(np.ascontiguousarray(lower[a][:, None], dtype=dt))
+            hi = T(np.ascontiguousarray(upper[a][:, None], dtype=dt))
+            side = (x_l <= lo) | (x_l >= hi)
+            bad = side if bad is None else bad | side
+        frac = dr.matmul(dr.select(bad, T(1.0), T(0.0)), self._energy_t)
+        return np.asarray(frac, dtype=np.float64).reshape(-1)
 
 
 def alias_energy_fraction(grid: PupilGrid, coeffs: np.ndarray, centres: np.ndarray, window: int,
@@ -108,17 +170,7 @@ def alias_energy_fraction(grid: PupilGrid, coeffs: np.ndarray, centres: np.ndarr
     ``x_hi - P + m < x_L < x_lo + P - m`` on both axes, with a margin ``m = 2 p`` (two lambda f / D) for
     the blur of each pupil patch.  Returns (B,) float64.
     """
-    period = 2.0 * p / grid.step
-    margin = 2.0 * p
-    du, dv = phase_gradient(grid, coeffs)
-    energy = grid.amplitude ** 2
-    bad = np.zeros(du.shape, dtype=bool)
-    for axis, g in ((0, du), (1, dv)):
-        lo = (-0.5 - centres[:, axis])[:, None, None]
-        hi = (window - 0.5 - centres[:, axis])[:, None, None]
-        x_l = (p / np.pi) * g
-        bad |= (x_l <= hi - period + margin) | (x_l >= lo + period - margin)
-    return (bad * energy).sum(axis=(1, 2)) / energy.sum()
+    return AliasCheck(grid)(coeffs, centres, window, p)
 
 
 def subpixel_nodes(q: int, rule: str) -> tuple[np.ndarray, np.ndarray]:

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..backend import drjit_llvm
 from .numerics import Numerics
-from .pupil import alias_energy_fraction, make_pupil_grid, seidel_coefficients, subpixel_nodes
+from .pupil import AliasCheck, make_pupil_grid, seidel_coefficients, subpixel_nodes
 
 __all__ = ["SpotModel", "SamplingError"]
 
@@ -115,6 +115,7 @@ class SpotModel:
         self._coords = self._T(np.ascontiguousarray(self.grid.coords[None, None, :], dtype=np_dtype))
         self._samples = self._T(np.ascontiguousarray(self._sample_x[None, :], dtype=np_dtype))
         self._bins = self._T(np.ascontiguousarray(bins, dtype=np_dtype))
+        self._alias_check = AliasCheck(self.grid, tensor=self._T)
         energy = float((self.grid.amplitude ** 2).sum()) * self.grid.step ** 2
         # Image normalisation |U|^2 / ((2p)^2 int |E|^2) with U's Riemann weight step^2 folded in.
         self._norm = self.grid.step ** 4 / ((2.0 * p) ** 2 * energy)
@@ -205,7 +206,7 @@ class SpotModel:
         return out
 
     def _check_sampling(self, coeffs: np.ndarray, centres: np.ndarray) -> np.ndarray:
-        frac = alias_energy_fraction(self.grid, coeffs, centres, self.window, self.p)
+        frac = self._alias_check(coeffs, centres, self.window, self.p)
         worst = int(np.argmax(frac)) if frac.size else 0
         if frac.size and frac[worst] > self.numerics.alias_tolerance:
             raise SamplingError(

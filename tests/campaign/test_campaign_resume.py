@@ -122,12 +122,13 @@ def test_complete_unrecorded_frame_is_adopted(tmp_path, reference):
 @pytest.mark.parametrize("other", [{"scene_hash": "another-scene"}, {"seed": SEED + 1},
                                    {"compression": "PIZ"}])
 def test_other_campaign_in_folder_refused_and_nothing_lost(tmp_path, other):
-    _run(GaussianSpotFrames(seed=SEED), tmp_path, n=3)
-    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
-    log = _logged(tmp_path / "..", f"log-{tmp_path.name}")
+    out = tmp_path / "out"
+    _run(GaussianSpotFrames(seed=SEED), out, n=3)
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    log = _logged(tmp_path, "log")
     with pytest.raises(CampaignMismatchError, match="another campaign"):
-        _run(log, tmp_path, n=5, **other)
-    assert {p.name: p.read_bytes() for p in tmp_path.iterdir()} == before
+        _run(log, out, n=5, **other)
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before
     assert log.rendered() == []
 
 
@@ -143,7 +144,7 @@ def test_foreign_frame_without_manifest_refused(tmp_path):
 @pytest.mark.parametrize("kwargs, match", [
     ({"n_frames": -1}, "n_frames"), ({"start": 999_999, "n_frames": 2}, "1000000"),
     ({"workers": 0}, "workers"), ({"seed": -3}, "seed"), ({"scene_hash": ""}, "scene_hash"),
-    ({"compression": "DWAB"}, "lossy"), ({"mp_context": "fork"}, "mp_context"),
+    ({"compression": "DWAB"}, "lossy"), ({"mp_context": "fork"}, "mp_context"), ({"channel": ""}, "channel"),
 ])
 def test_bad_arguments_refused(tmp_path, kwargs, match):
     args = {"n_frames": 1, "scene_hash": SCENE_HASH, "seed": SEED, **kwargs}

@@ -210,13 +210,16 @@ def test_checkpoint_records_config_hash_and_normalisation(dataset, tmp_path):
 
 
 def test_predictor_is_deterministic_and_subtracts_bias_in_float64(dataset, tmp_path):
+    """Eval mode: repeated calls are bit-identical; batching changes < 1e-6 px; cog - bias in float64."""
     train(_tiny_config(dataset, tmp_path / "run", epochs=1))
     data = np.load(dataset / "test-000.npz")
     predictor = NetPredictor(tmp_path / "run" / "best.pt", batch_size=5)
     bias = predictor.predict_bias(data["windows"], data["seidel"])
     assert bias.dtype == np.float64 and bias.shape == (16, 2)
-    np.testing.assert_array_equal(bias, NetPredictor(tmp_path / "run" / "best.pt").predict_bias(
-        data["windows"], data["seidel"]))
+    np.testing.assert_array_equal(bias, predictor.predict_bias(data["windows"], data["seidel"]))
+    # another batching changes only float32 rounding
+    other = NetPredictor(tmp_path / "run" / "best.pt", batch_size=1024)
+    np.testing.assert_allclose(other.predict_bias(data["windows"], data["seidel"]), bias, atol=1e-6, rtol=0)
     cog_frame = data["cog_xy"] + 1000.25
     np.testing.assert_array_equal(predictor(data["windows"], data["seidel"], cog_frame), cog_frame - bias)
     with pytest.raises(ValueError, match="priors"):

@@ -48,7 +48,7 @@ def test_pixels_bit_identical_and_float64_truth_exact(tmp_path):
     back, back_truth = read_frame(tmp_path / "f.exr")
     assert back.dtype == np.float32 and back.shape == (48, 64)
     assert np.array_equal(back.view(np.uint32), image.view(np.uint32))
-    for written, read in zip(TRICKY_FLOATS, back_truth["extra_values"]):
+    for written, read in zip(TRICKY_FLOATS, back_truth["extra_values"], strict=True):
         assert np.float64(written).tobytes() == np.float64(read).tobytes()
     assert back_truth["spots"][0]["position_px"] == [1023.4999999999999, 987.1234567890123]
     assert back_truth["spots"][1]["position_px"] == [1072.502, 987.1234567890124]
