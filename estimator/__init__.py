@@ -3,9 +3,20 @@
 ``estimator.get(name, **options)`` returns an estimator; calling it as ``est(windows, priors=None,
 origins=None)`` gives ``(B, 2)`` float64 positions ``(x, y)`` in frame pixels (x = column, y = row), and
 ``est.estimate(...)`` gives an :class:`Estimate` with uncertainties and per-spot :class:`Flag` bits.
-``estimator.names()`` lists the registered names. Importing this package loads numpy only; estimator
-modules (and their dependencies) are imported on the first ``get`` / ``names``.
+``estimator.names()`` lists the registered names; ``estimator.crlb`` is the Cramer-Rao bound of
+:mod:`estimator.bound`. Importing this package loads numpy only; estimator modules (and their
+dependencies) are imported on the first ``get`` / ``names``, the bound on first access of ``crlb``.
 """
+from typing import Any
+
 from estimator.base import Estimate, Estimator, Flag, get, names, register
 
-__all__ = ["Estimate", "Estimator", "Flag", "get", "names", "register"]
+__all__ = ["Estimate", "Estimator", "Flag", "crlb", "get", "names", "register"]
+
+
+def __getattr__(name: str) -> Any:
+    if name == "crlb":
+        from estimator.bound import crlb
+
+        return crlb
+    raise AttributeError(f"module 'estimator' has no attribute {name!r}")

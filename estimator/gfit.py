@@ -84,8 +84,9 @@ class GaussianFit(Estimator):
     background-subtracted window sum for ``A``. Steps: per-spot Marquardt damping
     ``(J^T J + lambda diag(J^T J)) delta = J^T r``, accepted only when the cost falls; each step is
     scaled so the centre moves at most ``max_step_px`` and ``log s`` at most 0.5, and ``s`` is kept in
-    ``[min_sigma_px, max(H, W)]``. Stops when an accepted step moves the centre less than ``tol_px`` or
-    the damping exceeds 1e12 (no downhill step left at float64 precision).
+    ``[min_sigma_px, max(H, W)]``. Stops when a lightly damped (``lambda <= 1``) step would move the
+    centre less than ``tol_px`` (the step is taken if it lowers the cost), or when the damping exceeds
+    1e12 (no downhill step left at float64 precision).
 
     Fallback: a fit whose centre leaves the window, whose flux ``A`` is not positive, or which turns
     non-finite returns the start and sets :attr:`~estimator.base.Flag.FALLBACK`
@@ -211,13 +212,13 @@ class GaussianFit(Estimator):
             # Marquardt damping lambda diag(J^T J), solved in Jacobi-scaled form: invariant to the units
             # of each parameter (flux, background, pixels) and better conditioned.
             diag = np.diagonal(jtj, axis1=1, axis2=2)
-            d = np.sqrt(np.where(diag > 0, diag, 1.0))
-            lhs = jtj / (d[:, :, None] * d[:, None, :]) + lam[idx, None, None] * np.eye(jtj.shape[1])
-            rhs = jtr / d
+            col = np.sqrt(np.where(diag > 0, diag, 1.0))
+            lhs = jtj / (col[:, :, None] * col[:, None, :]) + lam[idx, None, None] * np.eye(jtj.shape[1])
+            rhs = jtr / col
             finite = np.isfinite(lhs).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=1)
             lhs[~finite] = np.eye(jtj.shape[1])
             rhs[~finite] = 0.0
-            step = np.linalg.solve(lhs, rhs[:, :, None])[:, :, 0] / d
+            step = np.linalg.solve(lhs, rhs[:, :, None])[:, :, 0] / col
             move = np.hypot(step[:, 0], step[:, 1])
             scale = np.minimum(1.0, self.max_step_px / np.maximum(move, 1e-300))
             scale = np.minimum(scale, 0.5 / np.maximum(np.abs(step[:, i_ls]).max(axis=1), 1e-300))
@@ -228,8 +229,11 @@ class GaussianFit(Estimator):
             accept = finite & np.isfinite(trial_cost) & (trial_cost <= cost[idx])
             q[idx[accept]] = trial[accept]
             cost[idx[accept]] = trial_cost[accept]
+            # A lightly damped step shorter than tol_px means the minimum is that close, accepted or not
+            # (at the minimum the cost change is rounding noise); heavy damping alone also shortens steps.
+            small = finite & (move * scale < self.tol_px) & (lam[idx] <= 1.0)
             lam[idx] = np.where(accept, lam[idx] * 0.3, lam[idx] * 10.0)
-            done = (accept & (move * scale < self.tol_px)) | (lam[idx] > 1e12) | ~finite
+            done = small | (lam[idx] > 1e12) | ~finite
             converged[idx[done & finite]] = True
             active[idx[done]] = False
 

@@ -21,7 +21,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--max-minutes", type=float, default=None,
                         help="wall-time budget; the run stops at an epoch boundary and can be resumed")
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt")
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt with its stored configuration "
+                        "(only --device, --threads, --max-minutes and --no-progress apply)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 

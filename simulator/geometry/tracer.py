@@ -117,6 +117,8 @@ class WedgeTracer:
             with scalar_mitsuba() as mi:
                 mitsuba_scene = build_mitsuba_scene(mi, self.geometry)
         self._mitsuba_scene = mitsuba_scene
+        g = self.geometry
+        self._apertures = {"front": g.front, "rear": g.rear, "receiver": g.receiver}
         det, rx = scene.detector, scene.receiver
         self._pitch_mm = det.pitch_um * 1e-3
         self._focal_px = rx.focal_length_mm / self._pitch_mm
@@ -182,6 +184,10 @@ class WedgeTracer:
             mi.Vector3f(*d))
         si = self._mitsuba_scene.ray_intersect(ray)
         if not si.is_valid() or si.shape.id() != expected:
+            raise _Vignetted(expected)
+        centre, normal, radius = self._apertures[expected]
+        offset = np.array(si.p, dtype=np.float64) - centre
+        if np.linalg.norm(offset - np.dot(offset, normal) * normal) > radius:
             raise _Vignetted(expected)
         n = np.array(si.sh_frame.n, dtype=np.float64)
         return si, n / np.linalg.norm(n)

@@ -5,6 +5,8 @@ Mitsuba's PyPI wheels are single precision. The wedge therefore stays axis-align
 vertex normals, so ``si.sh_frame.n`` is the float32 rounding of the float64 normal (relative error about
 6e-8 on the 36 urad tilt), whereas the geometric normal ``si.n`` of float32 vertices is off by ~3e-4.
 The float32 hit points only locate the next segment: directions are carried in float64 by the tracer.
+Each face is a single triangle circumscribing its round clear aperture (no edge or vertex under a
+beam); the tracer checks the aperture itself as a circle, in float64.
 
 Both faces use Mitsuba's ``dielectric`` with ``int_ior`` the glass and ``ext_ior`` the ambient index,
 given explicitly (Mitsuba would silently default the exterior to air, 1.000277). The receiver's entrance
@@ -31,7 +33,6 @@ from .index import ambient_index, glass_index
 __all__ = ["VARIANT", "WedgeGeometry", "wedge_geometry", "scalar_mitsuba", "build_mitsuba_scene", "write_xml"]
 
 VARIANT = "scalar_rgb"
-SEGMENTS = 64
 
 
 @dataclass(frozen=True)
@@ -79,20 +80,22 @@ def scalar_mitsuba():
             mitsuba_variant(previous)
 
 
-def _disk_arrays(centre: np.ndarray, normal: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+def _face_arrays(centre: np.ndarray, normal: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """One triangle circumscribing the round face: no mesh edge or vertex lies anywhere near a beam.
+
+    A fan of triangles would put an apex under the beam, where float32 ray-triangle tests can miss.
+    """
     helper = np.array([1.0, 0.0, 0.0]) if abs(normal[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
     e1 = np.cross(helper, normal)
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(normal, e1)  # e1 x e2 = normal: counter-clockwise fans face along the normal
-    phi = np.linspace(0.0, 2.0 * np.pi, SEGMENTS, endpoint=False)
-    rim = centre + radius * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
-    vertices = np.vstack([centre, rim])
-    faces = np.array([[0, 1 + i, 1 + (i + 1) % SEGMENTS] for i in range(SEGMENTS)], dtype=np.uint32)
-    return vertices, faces
+    e2 = np.cross(normal, e1)  # e1 x e2 = normal: the counter-clockwise triangle faces along the normal
+    phi = np.radians([90.0, 210.0, 330.0])
+    vertices = centre + 2.0 * radius * (np.cos(phi)[:, None] * e1 + np.sin(phi)[:, None] * e2)
+    return vertices, np.array([[0, 1, 2]], dtype=np.uint32)
 
 
 def _mesh(mi, name: str, disk: tuple[np.ndarray, np.ndarray, float], bsdf: dict):
-    vertices, faces = _disk_arrays(*disk)
+    vertices, faces = _face_arrays(*disk)
     props = mi.Properties()
     props["bsdf"] = mi.load_dict(bsdf)
     mesh = mi.Mesh(name, len(vertices), len(faces), props, has_vertex_normals=True)
@@ -125,7 +128,9 @@ def write_xml(scene: Scene, path: str | Path) -> Path:
     """Write the wedge scene as Mitsuba XML at ``path``, its meshes as PLY files beside it.
 
     The file loads with ``mi.load_file`` and renders in Mitsuba's tools: a perspective sensor sits at the
-    entrance pupil looking at the wedge, under a constant environment. Returns the XML path.
+    entrance pupil looking at the wedge, under a constant environment. Load it with ``optimize=False`` to
+    trace it (:class:`~simulator.geometry.WedgeTracer` needs the shape ids ``front``, ``rear``,
+    ``receiver``; Mitsuba's default optimisation merges meshes that share a BSDF). Returns the XML path.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

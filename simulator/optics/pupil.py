@@ -33,12 +33,16 @@ class PupilGrid:
     step : float, grid spacing in pupil units.
     amplitude : (N, N) float64, field amplitude times the stop's area coverage, indexed [v, u].
     basis : (8, N, N) float64, the Seidel basis maps of :data:`BASIS_NAMES`.
+    energy : float, ``integral |E|^2 d^2 rho`` over the pupil: ``sum A^2 c step^2`` with ``c`` the
+        covered area fraction of each cell (``amplitude = A c`` is the field integral over the cell,
+        its square is not the cell's energy where the stop cuts it).
     """
 
     coords: np.ndarray
     step: float
     amplitude: np.ndarray
     basis: np.ndarray
+    energy: float
 
     @property
     def extent(self) -> float:
@@ -68,13 +72,14 @@ def make_pupil_grid(n: int, w0_over_r: float, stop: bool, tail_amplitude: float)
     u = coords[None, :]
     v = coords[:, None]
     r2 = u * u + v * v
-    amplitude = np.exp(-r2 / (a * a))
-    if stop:
-        amplitude = amplitude * _stop_coverage(coords, step)
+    gauss = np.exp(-r2 / (a * a))
+    coverage = _stop_coverage(coords, step) if stop else np.ones_like(gauss)
+    amplitude = gauss * coverage
+    energy = float((gauss * gauss * coverage).sum()) * step * step
     ones = np.ones_like(r2)
     basis = np.stack([r2 * r2, r2 * u * ones, r2 * v * ones, (u * u - v * v) * ones, 2 * u * v * ones,
                       r2, u * ones, v * ones])
-    return PupilGrid(coords=coords, step=step, amplitude=amplitude, basis=basis)
+    return PupilGrid(coords=coords, step=step, amplitude=amplitude, basis=basis, energy=energy)
 
 
 def seidel_coefficients(seidel: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarray:

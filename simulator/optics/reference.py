@@ -35,8 +35,7 @@ def pupil_field(grid: PupilGrid, seidel: np.ndarray, azimuth: float = 0.0) -> np
 
 
 def _norm(grid: PupilGrid, p: float) -> float:
-    energy = float((grid.amplitude ** 2).sum()) * grid.step ** 2
-    return grid.step ** 4 / ((2.0 * p) ** 2 * energy)
+    return grid.step ** 4 / ((2.0 * p) ** 2 * grid.energy)
 
 
 def mft_windows(grid: PupilGrid, p: float, seidel, centres, window: int, subpixel: int,

@@ -116,7 +116,7 @@ class SpotModel:
         self._samples = self._T(np.ascontiguousarray(self._sample_x[None, :], dtype=np_dtype))
         self._bins = self._T(np.ascontiguousarray(bins, dtype=np_dtype))
         self._alias_check = AliasCheck(self.grid, tensor=self._T)
-        energy = float((self.grid.amplitude ** 2).sum()) * self.grid.step ** 2
+        energy = self.grid.energy
         # Image normalisation |U|^2 / ((2p)^2 int |E|^2) with U's Riemann weight step^2 folded in.
         self._norm = self.grid.step ** 4 / ((2.0 * p) ** 2 * energy)
         self._k = math.pi / p

@@ -72,18 +72,23 @@ def airy_window(p: float, centre, window: int, nodes: int = 16) -> np.ndarray:
 
 
 def test_airy_closed_form_integrates_to_one():
-    # Encircled energy of the Airy pattern is 1 - J0(v)^2 - J1(v)^2 (Rayleigh): the closed form's
-    # radial integral to v = 400 must reach it to the quadrature's accuracy (1e-10 with 200k nodes).
+    # Rayleigh's encircled energy of the Airy pattern is 1 - J0(v)^2 - J1(v)^2 at v = pi r / p; the
+    # radial integral of the closed form (with its pi / (4 p^2) prefactor) must reach it.  Gauss-Legendre
+    # with 20 nodes on panels of 0.5 in v integrates the smooth, bounded integrand to ~1e-14; tolerance
+    # 1e-12.  At v = 400 the plane integral is within 2e-3 of 1 (the r^-3 tail carries ~ 2 / (pi v)).
     from scipy.special import j0
 
-    p = 2.0
-    v_max = 400.0
-    r = np.linspace(0.0, v_max * p / math.pi, 400_001)[1:]
-    v = math.pi * r / p
+    p, v_max = 2.0, 400.0
+    x, wts = np.polynomial.legendre.leggauss(20)
+    panels = np.arange(0.0, v_max, 0.5)
+    v = (panels[:, None] + 0.25 * (x[None, :] + 1.0)).ravel()
+    dv = np.tile(0.25 * wts, panels.size)
+    r, dr = v * p / math.pi, dv * p / math.pi
     intensity = math.pi / (4 * p * p) * (2 * j1(v) / v) ** 2
-    radial = np.trapezoid(intensity * 2 * math.pi * r, r) + 0.0  # r = 0 end contributes ~0
-    assert radial == pytest.approx(1.0 - j0(v_max) ** 2 - j1(v_max) ** 2, abs=1e-8)
-    assert 1.0 - j0(v_max) ** 2 - j1(v_max) ** 2 == pytest.approx(1.0, abs=2e-3)
+    radial = float(np.sum(intensity * 2 * math.pi * r * dr))
+    encircled = 1.0 - j0(v_max) ** 2 - j1(v_max) ** 2
+    assert radial == pytest.approx(encircled, abs=1e-12)
+    assert encircled == pytest.approx(1.0, abs=2e-3)
 
 
 @pytest.mark.parametrize("p, a", [(2.0, 0.5), (3.0, 0.3)])
@@ -108,8 +113,9 @@ def _pupil_energy_exact(a: float) -> float:
 
 
 def test_psf_airy_matches_bessel_and_converges_in_n():
-    # Uniform pupil (w0/R = 100: the amplitude varies by 1e-4 across the disc, a shape change far below
-    # the tolerances below) with a hard stop.  This test isolates the shape: the image is rescaled from
+    # Uniform pupil with a hard stop: w0/R = 100 makes the amplitude vary by 1e-4 across the disc; a
+    # radial Hankel integral of that pupil differs from the Airy form by < 7.5e-6 of the peak (first
+    # order in 1/a^2 cancels at the peak after normalisation), below every bound used here.  This test isolates the shape: the image is rescaled from
     # the model's sampled pupil energy to the exact disc energy (see
     # ``test_psf_stop_window_holds_its_energy_fraction`` for the normalisation itself).  With the
     # area-coverage rim the residual falls at least like h^2 = (2/N)^2; measured 7e-5, 4e-5, 4e-6 for
@@ -123,7 +129,7 @@ def test_psf_airy_matches_bessel_and_converges_in_n():
         model = SpotModel(p, a, window=32, stop=True,
                           numerics=Numerics(pupil_samples=n, subpixel=8, **F64))
         image = model(np.zeros((1, 5)), centre[None])[0]
-        sampled_energy = float((model.grid.amplitude ** 2).sum()) * model.grid.step ** 2
+        sampled_energy = model.grid.energy
         image = image * sampled_energy / _pupil_energy_exact(a)
         errors.append(peak_relative_error(image, reference))
         assert errors[-1] < 1.0 / n ** 2, (n, errors)
@@ -158,9 +164,9 @@ def test_energy_of_contained_spot_is_one():
 
 def test_energy_in_growing_window_converges_to_one():
     # An aberrated spot (coma, astigmatism, defocus) spreads over ~10 px: the energy outside a square
-    # window of half-width L falls fast with L.  Window sums for L = 4 .. 32 px must increase, never
-    # exceed 1 by more than the pixel-quadrature error (1e-9 at q = 4), and the 64 px window must hold
-    # all but 1e-9 (light there is beyond the Gaussian's geometric image, exp(-2 (rho/a)^2) ~ 1e-14).
+    # window of half-width L falls fast with L.  Window sums for L = 4 .. 32 px must increase towards 1,
+    # and the 64 px window must hold all but 1e-9: the light beyond it comes from pupil radii whose
+    # energy exp(-2 (rho/a)^2) is ~1e-14, and q = 4 Gauss-Legendre pixel integrals are exact to ~1e-12.
     seidel = np.array([[0.8, 2.5, -1.5, 1.0, 0.0]])
     sums = []
     for window in (8, 16, 32, 64):

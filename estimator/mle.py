@@ -1,0 +1,362 @@
+"""Maximum-likelihood fit of the forward spot model (``mle``), batched Levenberg-Marquardt.
+
+Per spot the fit finds ``theta = (x, y, flux, background)`` (paraxial image point in window px, total
+signal e- over the whole plane, background e- per pixel) maximising the shifted-Poisson log-likelihood
+(Huang et al. 2013; ``estimator.bound``)
+
+    L(theta) = sum_k c_k log v_k - v_k,   v_k = mu_k + sigma_r^2,   c_k = max(g d_k + sigma_r^2, 0),
+
+with ``mu_k = flux I_k(x, y; S) + background`` from :class:`simulator.optics.SpotModel` at the prior
+Seidel vector ``S`` and ``d`` the window in ADU (``g`` e- per ADU). Its score has exactly the covariance of
+its Fisher matrix (mean and variance of ``d + sigma_r^2`` are both ``v``), so the fit attains the bound of
+:func:`estimator.bound.crlb` asymptotically. Clipping ``c`` at 0 keeps ``L`` concave in ``v``; it touches
+a pixel only when read noise falls below ``-sigma_r^2 - mu`` (about 1e-4 of the pixels of the data set).
+
+Algorithm (all spots at once, one Python loop over iterations only):
+
+1. Start: the background is the median of the window's border pixels; two candidate positions, the
+   centre of gravity of the background-subtracted, positive part of the window corrected by the model's
+   own CoG offset at the prior (a coma or tilt moves the CoG away from the paraxial point), and the peak of
+   its cross-correlation with the model template; the flux is the background-subtracted sum over the
+   window's energy fraction. The candidate with the higher likelihood starts the fit.
+2. Levenberg-Marquardt on the Fisher-scoring normal equations ``(F + lambda diag F) step = grad L``;
+   the position step is capped at ``max_step_px`` per iteration, the flux kept positive and the background
+   above ``-sigma_r^2 / 2`` (so every ``v_k > 0``). A trial is accepted when ``L`` does not decrease.
+3. A spot stops once an accepted position step is below ``xtol_px`` or the step's predicted gain of ``L``
+   is below ``ltol`` (converged), or ``lambda`` exceeds
+   1e10 (no ascent direction left at float rounding: converged), or after ``max_iter`` iterations
+   (``Flag.NOT_CONVERGED``). A spot whose position leaves the window by more than ``margin_px`` or turns
+   non-finite stops with ``Flag.FALLBACK`` and returns its start. A fitted flux below
+   ``min_flux_sigma`` times its own bound is ``Flag.NO_SIGNAL`` (the position is not identified).
+
+Cost: each iteration evaluates the model once at the trial point and its ``(x, y)`` Jacobian once at
+every accepted point, for the still-active spots only; both are float64 numpy arrays whatever the model's
+Dr.Jit precision.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from estimator.base import Estimate, Estimator, Flag, register
+from estimator.bound import covariance_from_fisher
+
+__all__ = ["MaximumLikelihood", "MLEFit", "border_background"]
+
+
+def border_background(windows: np.ndarray) -> np.ndarray:
+    """Median of the one-pixel border of each ``(B, H, W)`` window, ``(B,)`` (robust to a spot on one side)."""
+    border = np.concatenate(
+        [windows[:, 0, :], windows[:, -1, :], windows[:, 1:-1, 0], windows[:, 1:-1, -1]], axis=1
+    )
+    return np.median(border, axis=1)
+
+
+def _cog(weights: np.ndarray) -> np.ndarray:
+    h, w = weights.shape[1:]
+    total = weights.sum(axis=(1, 2))
+    safe = np.where(total > 0, total, 1.0)
+    x = (weights.sum(axis=1) * np.arange(w)).sum(axis=1) / safe
+    y = (weights.sum(axis=2) * np.arange(h)).sum(axis=1) / safe
+    centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+    return np.where(total[:, None] > 0, np.stack([x, y], axis=1), centre)
+
+
+def _correlation_peak(data: np.ndarray, template: np.ndarray) -> np.ndarray:
+    """Integer shift ``(dx, dy)`` maximising the linear cross-correlation of ``data`` with ``template``."""
+    b, h, w = data.shape
+    fd = np.fft.rfft2(data, s=(2 * h, 2 * w))
+    ft = np.fft.rfft2(template, s=(2 * h, 2 * w))
+    corr = np.fft.irfft2(fd * np.conj(ft), s=(2 * h, 2 * w)).reshape(b, -1)
+    k = np.argmax(corr, axis=1)
+    dy, dx = np.unravel_index(k, (2 * h, 2 * w))
+    dx = np.where(dx >= w, dx - 2 * w, dx)
+    dy = np.where(dy >= h, dy - 2 * h, dy)
+    return np.stack([dx, dy], axis=1).astype(np.float64)
+
+
+@dataclasses.dataclass(frozen=True)
+class MLEFit:
+    """Full result of :meth:`MaximumLikelihood.fit` for ``B`` spots (window coordinates).
+
+    Attributes
+    ----------
+    theta : numpy.ndarray
+        ``(B, 4)`` float64 ``(x, y, flux, background)``: window px, e- over the whole plane, e- per pixel.
+    covariance : numpy.ndarray
+        ``(B, 4, 4)`` inverse Fisher matrix at ``theta`` (the bound there; ``inf`` diagonal if singular).
+    start : numpy.ndarray
+        ``(B, 4)`` the starting point.
+    log_likelihood : numpy.ndarray
+        ``(B,)`` shifted-Poisson log-likelihood at ``theta`` (without the data-only constant).
+    iterations : numpy.ndarray
+        ``(B,)`` int, iterations used.
+    flags : numpy.ndarray
+        ``(B,)`` uint8 :class:`estimator.Flag` bits.
+    """
+
+    theta: np.ndarray
+    covariance: np.ndarray
+    start: np.ndarray
+    log_likelihood: np.ndarray
+    iterations: np.ndarray
+    flags: np.ndarray
+
+    @property
+    def converged(self) -> np.ndarray:
+        """``(B,)`` bool, no flag set."""
+        return self.flags == 0
+
+
+@register("mle")
+@dataclasses.dataclass(frozen=True)
+class MaximumLikelihood(Estimator):
+    """Maximum-likelihood fit of ``(x, y, flux, background)`` through the spot model (module notes).
+
+    Rule: maximise the shifted-Poisson log-likelihood of the window under the forward model at the prior
+    Seidel vector (zero where ``priors`` is ``None``). The optics and the noise must be those that made
+    the windows: for the synthetic data set, its manifest ``config`` (:meth:`from_dataset_config`).
+
+    Parameters
+    ----------
+    pixels_per_lambda_f_over_d, w0_over_r, window, stop
+        :class:`simulator.optics.SpotModel` optics (data set defaults 1.5, 0.4, 32, False). Windows of
+        another size are rejected.
+    numerics : simulator.optics.Numerics or None
+        Spot-model numerics (``None``: the default ``Numerics()``, the data set's).
+    read_noise_e : float
+        Read noise sigma_r in e- rms, >= 0 (data set: 3).
+    gain_e_per_adu : float
+        Conversion gain, > 0 (data set windows are e-: 1).
+    max_iter : int
+        Iteration limit, >= 1.
+    xtol_px : float
+        Convergence: an accepted position step below this, px.
+    ltol : float
+        Convergence: the Levenberg-Marquardt step predicts a log-likelihood gain ``grad . step`` below this
+        (1e-6 is a position change of ~1.4e-3 of the bound).
+    max_step_px : float
+        Largest position step per iteration, px (the likelihood of an aberrated spot has side maxima a
+        speckle apart; small steps keep the fit on the start's peak).
+    margin_px : float
+        How far beyond the window's pixel area a position may go before the fit is abandoned, px.
+    min_flux_sigma : float
+        ``Flag.NO_SIGNAL`` below ``flux < min_flux_sigma * sigma_flux``.
+    """
+
+    pixels_per_lambda_f_over_d: float = 1.5
+    w0_over_r: float = 0.4
+    window: int = 32
+    stop: bool = False
+    numerics: Any = None
+    read_noise_e: float = 3.0
+    gain_e_per_adu: float = 1.0
+    max_iter: int = 40
+    xtol_px: float = 1e-5
+    ltol: float = 1e-6
+    max_step_px: float = 1.0
+    margin_px: float = 2.0
+    min_flux_sigma: float = 1.0
+
+    def __post_init__(self) -> None:
+        for name, lo, low_open in (("read_noise_e", 0.0, False), ("gain_e_per_adu", 0.0, True),
+                                   ("xtol_px", 0.0, True), ("ltol", 0.0, True), ("max_step_px", 0.0, True),
+                                   ("margin_px", 0.0, False), ("min_flux_sigma", 0.0, False)):
+            value = getattr(self, name)
+            ok = isinstance(value, (int, float)) and math.isfinite(value) and (value > lo if low_open else value >= lo)
+            if not ok:
+                raise ValueError(f"{name}: {value!r} must be a finite number {'>' if low_open else '>='} {lo}")
+        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or not 1 <= self.max_iter <= 10_000:
+            raise ValueError(f"max_iter: {self.max_iter!r} must be an integer in [1, 10000]")
+        from simulator.optics import SpotModel
+
+        model = SpotModel(self.pixels_per_lambda_f_over_d, self.w0_over_r, window=self.window, stop=self.stop,
+                          numerics=self.numerics)
+        object.__setattr__(self, "_model", model)
+
+    @classmethod
+    def from_dataset_config(cls, config: dict, **options: Any) -> "MaximumLikelihood":
+        """The estimator matching a data set's manifest ``config`` (optics, numerics, read noise), gain 1."""
+        from simulator.optics import Numerics
+
+        return cls(
+            pixels_per_lambda_f_over_d=float(config["pixels_per_lambda_f_over_d"]),
+            w0_over_r=float(config["w0_over_r"]),
+            window=int(config["window"]),
+            stop=bool(config["stop"]),
+            numerics=Numerics(**config["numerics"]),
+            read_noise_e=float(config["read_noise_e"]),
+            **options,
+        )
+
+    @property
+    def model(self) -> Any:
+        """The :class:`simulator.optics.SpotModel` the fit uses."""
+        return self._model
+
+    # ------------------------------------------------------------------------------------------
+    def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
+        fit = self.fit(windows, priors)
+        sigma = np.sqrt(np.stack([fit.covariance[:, 0, 0], fit.covariance[:, 1, 1]], axis=1))
+        return Estimate(fit.theta[:, :2], sigma, fit.flags)
+
+    def fit(self, windows: np.ndarray, priors: np.ndarray | None = None) -> MLEFit:
+        """Fit validated ``(B, H, W)`` float64 windows (ADU) with priors ``(B, 5)`` rad or ``None``.
+
+        Returns window-pixel parameters; :meth:`estimate` adds origins and validates inputs.
+        """
+        b, h, w = windows.shape
+        if h != self.window or w != self.window:
+            raise ValueError(f"windows: size {h} x {w} does not match the model window {self.window} "
+                             f"(construct the estimator with window={h})")
+        data = windows * self.gain_e_per_adu
+        seidel = np.zeros((b, 5)) if priors is None else np.asarray(priors, dtype=np.float64)
+        s2 = self.read_noise_e ** 2
+        counts = np.maximum(data + s2, 0.0)
+        theta0, intensity, loglik = self._start(data, counts, seidel)
+        theta = theta0.copy()
+        flags = np.zeros(b, dtype=np.uint8)
+        iterations = np.zeros(b, dtype=np.int64)
+        lam = np.full(b, 1e-3)
+        grad_xy = np.zeros((b, 2, h, w))
+        active = np.arange(b)
+        need_jac = np.ones(b, dtype=bool)
+        lo = np.array([-0.5 - self.margin_px, -0.5 - self.margin_px])
+        hi = np.array([w - 0.5 + self.margin_px, h - 0.5 + self.margin_px])
+        for _ in range(self.max_iter):
+            if active.size == 0:
+                break
+            jac_idx = active[need_jac[active]]
+            if jac_idx.size:
+                grad_xy[jac_idx] = self._model.jacobian(seidel[jac_idx], theta[jac_idx, :2], wrt=("x", "y"))
+                need_jac[jac_idx] = False
+            a = active
+            deriv = self._derivatives(theta[a], intensity[a], grad_xy[a])
+            v = self._variance(theta[a], intensity[a], s2)
+            resid = (counts[a] / v - 1.0).reshape(a.size, -1)
+            flat = deriv.reshape(a.size, 4, -1)
+            grad = np.einsum("bik,bk->bi", flat, resid)
+            fisher = np.einsum("bik,bjk->bij", flat / v.reshape(a.size, 1, -1), flat)
+            step = self._lm_step(fisher, grad, lam[a])
+            # Predicted ascent below ltol: the current point is the maximum to the accuracy asked for.
+            flat_top = np.einsum("bi,bi->b", grad, step) < self.ltol
+            if flat_top.any():
+                active = a[~flat_top]
+                a, step, grad = a[~flat_top], step[~flat_top], grad[~flat_top]
+                if a.size == 0:
+                    continue
+            trial = self._bounded(theta[a], step, s2)
+            iterations[a] += 1
+            finite = np.all(np.isfinite(trial), axis=1)
+            inside = finite & np.all((trial[:, :2] >= lo) & (trial[:, :2] <= hi), axis=1)
+            bad = ~inside
+            if bad.any():
+                flags[a[bad]] |= np.uint8(Flag.FALLBACK)
+            ok = a[inside]
+            trial = trial[inside]
+            if ok.size == 0:
+                active = ok
+                continue
+            i_trial = self._model(seidel[ok], trial[:, :2])
+            l_trial = self._loglik(trial, i_trial, counts[ok], s2)
+            accept = np.isfinite(l_trial) & (l_trial >= loglik[ok])
+            acc = ok[accept]
+            moved = np.abs(trial[accept, :2] - theta[acc, :2]).max(axis=1)
+            theta[acc] = trial[accept]
+            intensity[acc] = i_trial[accept]
+            loglik[acc] = l_trial[accept]
+            need_jac[acc] = True
+            lam[acc] = np.maximum(lam[acc] * 0.3, 1e-7)
+            lam[ok[~accept]] *= 10.0
+            done = np.zeros(b, dtype=bool)
+            done[acc[moved < self.xtol_px]] = True
+            done[ok[lam[ok] > 1e10]] = True
+            active = ok[~done[ok]]
+        flags[active] |= np.uint8(Flag.NOT_CONVERGED)
+        failed = (flags & np.uint8(Flag.FALLBACK)) != 0
+        theta[failed] = theta0[failed]
+        # The bound at the solution: one more Jacobian where the last accepted point has none.
+        stale = np.flatnonzero(need_jac & ~failed)
+        if stale.size:
+            grad_xy[stale] = self._model.jacobian(seidel[stale], theta[stale, :2], wrt=("x", "y"))
+        if failed.any():
+            f = np.flatnonzero(failed)
+            intensity[f] = self._model(seidel[f], theta[f, :2])
+            grad_xy[f] = self._model.jacobian(seidel[f], theta[f, :2], wrt=("x", "y"))
+            loglik[f] = self._loglik(theta[f], intensity[f], counts[f], s2)
+        deriv = self._derivatives(theta, intensity, grad_xy).reshape(b, 4, -1)
+        v = self._variance(theta, intensity, s2).reshape(b, 1, -1)
+        cov = covariance_from_fisher(np.einsum("bik,bjk->bij", deriv / v, deriv))
+        sigma_flux = np.sqrt(cov[:, 2, 2])
+        weak = ~(theta[:, 2] >= self.min_flux_sigma * sigma_flux)
+        flags[weak] |= np.uint8(Flag.NO_SIGNAL)
+        return MLEFit(theta, cov, theta0, loglik, iterations, flags)
+
+    # ------------------------------------------------------------------------------------------
+    def _start(self, data: np.ndarray, counts: np.ndarray, seidel: np.ndarray):
+        b, h, w = data.shape
+        centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
+        template = self._model(seidel, np.broadcast_to(centre, (b, 2)))
+        energy = template.sum(axis=(1, 2))
+        bkg = border_background(data)
+        excess = data - bkg[:, None, None]
+        positive = np.maximum(excess, 0.0)
+        offset = _cog(template) - centre
+        cand_cog = _cog(positive) - offset
+        cand_corr = centre + _correlation_peak(excess, template)
+        candidates = np.clip(np.concatenate([cand_cog, cand_corr]), [0.0, 0.0], [w - 1.0, h - 1.0])
+        # Floor: one standard deviation of the window sum, so a faint or absent spot starts positive.
+        flux = np.maximum(excess.sum(axis=(1, 2)), np.sqrt(bkg.clip(0.0) + self.read_noise_e ** 2 + 1.0) * h)
+        flux = flux / np.maximum(energy, 1e-3)
+        bkg = np.maximum(bkg, self._background_floor(self.read_noise_e ** 2))
+        theta = np.concatenate([candidates, np.tile(np.stack([flux, bkg], axis=1), (2, 1))], axis=1)
+        intensity = self._model(np.concatenate([seidel, seidel]), candidates)
+        loglik = self._loglik(theta, intensity, np.concatenate([counts, counts]), self.read_noise_e ** 2)
+        second = loglik[b:] > loglik[:b]
+        pick = np.where(second, np.arange(b, 2 * b), np.arange(b))
+        return theta[pick], intensity[pick], loglik[pick]
+
+    @staticmethod
+    def _derivatives(theta: np.ndarray, intensity: np.ndarray, grad_xy: np.ndarray) -> np.ndarray:
+        """``(B, 4, H, W)`` d mu / d (x, y, flux, background)."""
+        return np.concatenate([theta[:, 2, None, None, None] * grad_xy, intensity[:, None],
+                               np.ones_like(intensity)[:, None]], axis=1)
+
+    @staticmethod
+    def _variance(theta: np.ndarray, intensity: np.ndarray, s2: float) -> np.ndarray:
+        mu = theta[:, 2, None, None] * intensity + theta[:, 3, None, None]
+        return np.maximum(mu + s2, 1e-12)
+
+    def _loglik(self, theta: np.ndarray, intensity: np.ndarray, counts: np.ndarray, s2: float) -> np.ndarray:
+        v = self._variance(theta, intensity, s2)
+        return (counts * np.log(v) - v).sum(axis=(1, 2))
+
+    @staticmethod
+    def _lm_step(fisher: np.ndarray, grad: np.ndarray, lam: np.ndarray) -> np.ndarray:
+        diag = np.einsum("bii->bi", fisher)
+        scale = 1.0 / np.sqrt(np.maximum(diag, 1e-300))
+        g = fisher * scale[:, :, None] * scale[:, None, :]
+        g = g + lam[:, None, None] * np.eye(4)[None]
+        rhs = grad * scale
+        try:
+            sol = np.linalg.solve(g, rhs[:, :, None])[:, :, 0]
+        except np.linalg.LinAlgError:
+            sol = np.stack([np.linalg.lstsq(gi, ri, rcond=None)[0] for gi, ri in zip(g, rhs)])
+        return sol * scale
+
+    def _bounded(self, theta: np.ndarray, step: np.ndarray, s2: float) -> np.ndarray:
+        pos = np.abs(step[:, :2]).max(axis=1)
+        factor = np.where(pos > self.max_step_px, self.max_step_px / np.maximum(pos, 1e-300), 1.0)
+        new = theta + step * factor[:, None]
+        new[:, 2] = np.maximum(new[:, 2], 0.1 * theta[:, 2])
+        # At most half-way to the floor per step: every v_k = mu_k + sigma_r^2 stays positive.
+        new[:, 3] = np.maximum(new[:, 3], 0.5 * (theta[:, 3] + self._background_floor(s2)))
+        return new
+
+    @staticmethod
+    def _background_floor(s2: float) -> float:
+        """Lowest background allowed: ``-sigma_r^2 / 2`` (0 without read noise), e- per pixel."""
+        return -0.5 * s2
