@@ -144,7 +144,15 @@ class MaximumLikelihood(Estimator):
     margin_px : float
         How far beyond the window's pixel area a position may go before the fit is abandoned, px.
     min_flux_sigma : float
-        ``Flag.NO_SIGNAL`` below ``flux < min_flux_sigma * sigma_flux``.
+        ``Flag.NO_SIGNAL`` where ``flux < min_flux_sigma * sigma_flux`` (the fitted flux's own bound): the
+        window holds no detectable spot. A fit to pure noise finds its brightest blob at 2 to 4 sigma
+        (``docs/bound-and-mle.md`` gives the measured rates); the data set's faintest spots sit at >= 4.8.
+    alias_tolerance : float
+        Fraction of pupil energy allowed to alias (``Numerics.alias_tolerance``) during the fit, at least
+        the numerics' own. The data set's draws pass 1e-7 at their truth, but a prior at the corner of the
+        range (``|S_i| = 4 pi`` on every term) reaches 1.2e-7 and a trial position elsewhere in the window
+        may exceed it; 1e-4 of aliased energy changes no pixel by more than 1e-4 of the spot's energy.
+        Beyond it :meth:`estimate` raises a ``ValueError`` naming ``priors``.
     """
 
     pixels_per_lambda_f_over_d: float = 1.5
@@ -159,22 +167,27 @@ class MaximumLikelihood(Estimator):
     ltol: float = 1e-6
     max_step_px: float = 1.0
     margin_px: float = 2.0
-    min_flux_sigma: float = 1.0
+    min_flux_sigma: float = 3.0
+    alias_tolerance: float = 1e-4
 
     def __post_init__(self) -> None:
         for name, lo, low_open in (("read_noise_e", 0.0, False), ("gain_e_per_adu", 0.0, True),
                                    ("xtol_px", 0.0, True), ("ltol", 0.0, True), ("max_step_px", 0.0, True),
-                                   ("margin_px", 0.0, False), ("min_flux_sigma", 0.0, False)):
+                                   ("margin_px", 0.0, False), ("min_flux_sigma", 0.0, False),
+                                   ("alias_tolerance", 0.0, True)):
             value = getattr(self, name)
             ok = isinstance(value, (int, float)) and math.isfinite(value) and (value > lo if low_open else value >= lo)
             if not ok:
                 raise ValueError(f"{name}: {value!r} must be a finite number {'>' if low_open else '>='} {lo}")
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or not 1 <= self.max_iter <= 10_000:
             raise ValueError(f"max_iter: {self.max_iter!r} must be an integer in [1, 10000]")
-        from simulator.optics import SpotModel
+        from simulator.optics import Numerics, SpotModel
 
+        numerics = self.numerics if self.numerics is not None else Numerics()
+        # Only the sampling check is relaxed: the pixel values are those of the given numerics.
+        numerics = dataclasses.replace(numerics, alias_tolerance=max(numerics.alias_tolerance, self.alias_tolerance))
         model = SpotModel(self.pixels_per_lambda_f_over_d, self.w0_over_r, window=self.window, stop=self.stop,
-                          numerics=self.numerics)
+                          numerics=numerics)
         object.__setattr__(self, "_model", model)
 
     @classmethod
@@ -214,6 +227,7 @@ class MaximumLikelihood(Estimator):
                              f"(construct the estimator with window={h})")
         data = windows * self.gain_e_per_adu
         seidel = np.zeros((b, 5)) if priors is None else np.asarray(priors, dtype=np.float64)
+        self._check_priors(seidel, w, h)
         s2 = self.read_noise_e ** 2
         counts = np.maximum(data + s2, 0.0)
         theta0, intensity, loglik = self._start(data, counts, seidel)
@@ -294,6 +308,15 @@ class MaximumLikelihood(Estimator):
         weak = ~(theta[:, 2] >= self.min_flux_sigma * sigma_flux)
         flags[weak] |= np.uint8(Flag.NO_SIGNAL)
         return MLEFit(theta, cov, theta0, loglik, iterations, flags)
+
+    def _check_priors(self, seidel: np.ndarray, w: int, h: int) -> None:
+        from simulator.optics import SamplingError
+
+        centre = np.broadcast_to(np.array([(w - 1) / 2.0, (h - 1) / 2.0]), (seidel.shape[0], 2))
+        try:
+            self._model.check_sampling(seidel, centre)
+        except SamplingError as err:
+            raise ValueError(f"priors: the spot model cannot represent these Seidel vectors: {err}") from err
 
     # ------------------------------------------------------------------------------------------
     def _start(self, data: np.ndarray, counts: np.ndarray, seidel: np.ndarray):

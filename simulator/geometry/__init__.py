@@ -2,14 +2,27 @@
 
 ``trace(scene, beam_tilt=(0, 0)) -> TraceResult`` gives each spot's paraxial position (frame px, float64),
 relative power, field height and azimuth, and local Seidel vector. See ``docs/bench.md``.
-"""
-from .index import ambient_index, glass_index, sellmeier_index
-from .interface import fresnel_coefficients, fresnel_powers, reflect, refract, through_interface
-from .tracer import Spot, TraceResult, WedgeTracer, trace
-from .wedge import WedgeGeometry, build_mitsuba_scene, scalar_mitsuba, wedge_geometry, write_xml
 
-__all__ = [
-    "trace", "TraceResult", "Spot", "WedgeTracer", "glass_index", "ambient_index", "sellmeier_index",
-    "fresnel_coefficients", "fresnel_powers", "reflect", "refract", "through_interface", "WedgeGeometry",
-    "wedge_geometry", "build_mitsuba_scene", "scalar_mitsuba", "write_xml",
-]
+Names are imported on first use, so ``doublespot --help`` (which imports :mod:`.cli`) stays fast.
+"""
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "trace": "tracer", "TraceResult": "tracer", "Spot": "tracer", "WedgeTracer": "tracer",
+    "glass_index": "index", "ambient_index": "index", "sellmeier_index": "index",
+    "fresnel_coefficients": "interface", "fresnel_powers": "interface", "reflect": "interface",
+    "refract": "interface", "through_interface": "interface",
+    "WedgeGeometry": "wedge", "wedge_geometry": "wedge", "build_mitsuba_scene": "wedge",
+    "scalar_mitsuba": "wedge", "write_xml": "wedge",
+}
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

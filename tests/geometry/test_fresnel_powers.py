@@ -53,14 +53,14 @@ def test_path_powers_match_fresnel_products(theta_deg: float, polarisation: str)
 
 
 def test_s_and_p_differ_at_45_degrees_as_closed_form() -> None:
-    """At 45 deg the rear spot's p power is ~4 times lower than s; averaging would be 7 % (rear) off."""
+    """At 45 deg the rear spot's s power is ~10 times its p power, as the closed forms say (to 1e-9)."""
     powers = {}
     for pol in ("s", "p"):
         r = trace(load_scene(SCENES / "wedge-49px.toml", {"laser.incidence_deg": 45.0, "laser.polarisation": pol}))
         powers[pol] = r.spot("rear").relative_power
     theta = math.radians(45.0)
     assert powers["s"] / powers["p"] == pytest.approx(path_power(theta, 1, 0) / path_power(theta, 1, 1), rel=1e-9)
-    assert powers["s"] / powers["p"] > 3.0
+    assert powers["s"] / powers["p"] > 10.0
 
 
 @pytest.mark.parametrize("theta_deg", (0.0, 30.0, 45.0, 60.0, 89.0))
