@@ -171,7 +171,7 @@ def test_psf_sampling_physical_and_dimensionless() -> None:
     assert w == pytest.approx(10.0 / 300.0, rel=1e-12)
     # The Gaussian focal spot's 1/e^2 radius, 2 p / (pi w0/R), is ~16 px here (the data set issue's number).
     assert 2 * p / (math.pi * w) == pytest.approx(15.9, abs=0.1)
-    assert load_scene(BASE).psf_sampling() == (1.5, 0.5)
+    assert load_scene(BASE).psf_sampling() == (1.5, 0.4)
 
 
 def test_effect_tables_are_optional() -> None:

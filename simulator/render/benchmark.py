@@ -1,0 +1,201 @@
+"""Render-speed benchmark: time per frame by step, campaign throughput, the machine it ran on.
+
+Steps of :meth:`simulator.render.FrameRenderer.render`, timed one by one on the same frames:
+``pointing`` (streams and tilts), ``trace`` (Mitsuba + float64 optics), ``spot_windows`` (one batched
+Dr.Jit spot-model call), ``placement`` (expected frame), ``detector`` (declared stages on the whole
+frame) and ``exr_write`` (:func:`simulator.io.write_frame`: encode, fsync, rename). The first frame,
+which builds the Mitsuba scene and compiles the Dr.Jit kernels, is timed apart as ``first_frame_s``.
+Campaign throughput is the wall time of :func:`simulator.campaign.run_campaign` into a fresh folder,
+start-up of the worker processes included.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..campaign import run_campaign
+from ..io import write_frame
+from ..scene import load_scene
+from .frame import FrameRenderer
+from .truth import frame_truth
+
+__all__ = ["STEPS", "machine_info", "time_frame_steps", "time_campaign", "run_benchmark", "markdown_report",
+           "write_report", "main"]
+
+STEPS = ("pointing", "trace", "spot_windows", "placement", "detector", "exr_write")
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU model, logical cores, cores this process may use, load averages, library versions."""
+    model = platform.processor() or "unknown"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    import OpenEXR
+
+    return {
+        "cpu": model,
+        "logical_cores": os.cpu_count(),
+        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "openexr": getattr(OpenEXR, "__version__", "unknown"),
+    }
+
+
+def _stats(values: list[float]) -> dict[str, float]:
+    a = np.asarray(values) * 1e3
+    return {"median_ms": float(np.median(a)), "mean_ms": float(a.mean()), "min_ms": float(a.min())}
+
+
+def time_frame_steps(renderer: FrameRenderer, n_frames: int, out_dir: str | os.PathLike) -> dict[str, Any]:
+    """Time each step of frames ``1 .. n_frames`` (frame 0 warms up and is reported as ``first_frame_s``)."""
+    if n_frames < 1:
+        raise ValueError(f"n_frames={n_frames} must be >= 1")
+    t0 = time.perf_counter()
+    renderer.render(0)
+    first = time.perf_counter() - t0
+    times: dict[str, list[float]] = {step: [] for step in STEPS}
+    total = []
+    for index in range(1, n_frames + 1):
+        marks = [time.perf_counter()]
+        streams = renderer.streams(index)
+        tilts = renderer.tilts(index, streams)
+        marks.append(time.perf_counter())
+        traced = renderer.trace(tilts)
+        marks.append(time.perf_counter())
+        windows = renderer.spot_windows(traced)
+        marks.append(time.perf_counter())
+        expected, lit = renderer.expected_frame(windows)
+        marks.append(time.perf_counter())
+        image = renderer.detect(expected, lit, streams["detector"])
+        marks.append(time.perf_counter())
+        truth = frame_truth(renderer.scene, index, tilts, traced, windows, renderer.noise.unit)
+        write_frame(Path(out_dir) / f"bench_{index:06d}.exr", image, truth, compression=renderer.compression)
+        marks.append(time.perf_counter())
+        for step, a, b in zip(STEPS, marks[:-1], marks[1:]):
+            times[step].append(b - a)
+        total.append(marks[-1] - marks[0])
+    return {"frames": n_frames, "first_frame_s": first, "compression": renderer.compression,
+            "steps": {step: _stats(v) for step, v in times.items()}, "total": _stats(total)}
+
+
+def time_campaign(scene_path: str | os.PathLike, overrides: list[str], n_frames: int, workers: int,
+                  out_dir: str | os.PathLike) -> dict[str, Any]:
+    """Wall time of an ``n_frames`` campaign with ``workers`` processes into the fresh folder ``out_dir``."""
+    scene = load_scene(scene_path, overrides)
+    renderer = FrameRenderer(scene)
+    start = time.time()
+    t0 = time.perf_counter()
+    run_campaign(renderer, n_frames, out_dir, workers=workers, scene_hash=scene.scene_hash, seed=renderer.seed,
+                 progress=False, compression=renderer.compression)
+    wall = time.perf_counter() - t0
+    done = sorted(p.stat().st_mtime for p in Path(out_dir).glob("frame_*.exr"))
+    result = {"workers": workers, "frames": n_frames, "wall_s": wall, "frames_per_s": n_frames / wall}
+    if len(done) > workers and done[-1] > done[workers - 1]:
+        # After the first `workers` frames every worker is warm: the rest give the steady-state rate.
+        result["startup_s"] = done[workers - 1] - start
+        result["steady_frames_per_s"] = (len(done) - workers) / (done[-1] - done[workers - 1])
+    return result
+
+
+def run_benchmark(scene_path: str | os.PathLike, frames: int = 10, campaign_frames: int = 12,
+                  workers: tuple[int, ...] = (1, 2), overrides: list[str] | None = None,
+                  sequence_frames: int | None = None) -> dict[str, Any]:
+    """Step timings, campaign throughput per worker count and the extrapolated whole-sequence time."""
+    overrides = list(overrides or [])
+    scene = load_scene(scene_path, overrides)
+    sequence = sequence_frames or scene.sequence.frames
+    result: dict[str, Any] = {"scene": str(scene_path), "overrides": overrides,
+                              "machine_before": machine_info()}
+    with tempfile.TemporaryDirectory(prefix="bench_render_") as tmp:
+        result["frame"] = time_frame_steps(FrameRenderer(scene), frames, tmp)
+        campaigns = []
+        for k in workers:
+            run = time_campaign(scene_path, overrides, campaign_frames, k, Path(tmp) / f"campaign_w{k}")
+            run["sequence_frames"] = sequence
+            rate = run.get("steady_frames_per_s", run["frames_per_s"])
+            run["sequence_s_extrapolated"] = run.get("startup_s", 0.0) + (sequence - k) / rate
+            campaigns.append(run)
+        result["campaigns"] = campaigns
+    result["machine_after"] = machine_info()
+    return result
+
+
+def markdown_report(result: dict[str, Any]) -> str:
+    """The benchmark result as a Markdown page."""
+    m, frame = result["machine_before"], result["frame"]
+    lines = [
+        "# Render speed",
+        "",
+        f"Scene `{result['scene']}`" + (f" with `{' '.join(result['overrides'])}`" if result["overrides"] else "")
+        + f"; EXR compression {frame['compression']}. Regenerate with `python scripts/bench_render.py`.",
+        "",
+        f"Machine: {m['cpu']}, {m['logical_cores']} logical cores ({m['usable_cores']} usable), shared: "
+        f"load average {m['load_average_1_5_15']} (1, 5, 15 min) before, "
+        f"{result['machine_after']['load_average_1_5_15']} after. Timings on a loaded machine are upper "
+        "bounds of the idle ones.",
+        "",
+        f"## Time per frame ({frame['frames']} frames after a warm-up frame of {frame['first_frame_s']:.2f} s)",
+        "",
+        "| step | median (ms) | mean (ms) | min (ms) |",
+        "| --- | --- | --- | --- |",
+    ]
+    for step, s in list(frame["steps"].items()) + [("**total**", frame["total"])]:
+        lines.append(f"| {step} | {s['median_ms']:.1f} | {s['mean_ms']:.1f} | {s['min_ms']:.1f} |")
+    lines += ["", "## Campaigns", "",
+              "| workers | frames | wall (s) | frames/s (wall) | start-up (s) | frames/s (steady) | "
+              "whole sequence (extrapolated) |",
+              "| --- | --- | --- | --- | --- | --- | --- |"]
+    for c in result["campaigns"]:
+        steady = c.get("steady_frames_per_s")
+        lines.append(f"| {c['workers']} | {c['frames']} | {c['wall_s']:.1f} | {c['frames_per_s']:.2f} | "
+                     f"{c.get('startup_s', float('nan')):.1f} | "
+                     f"{steady if steady is None else round(steady, 2)} | "
+                     f"{c['sequence_frames']} frames: {c['sequence_s_extrapolated'] / 60:.1f} min |")
+    lines += ["", "Start-up is the time until every worker has written its first frame (process start, "
+              "imports, the Mitsuba scene, the Dr.Jit kernels); the steady rate comes from the files' "
+              "modification times after that. The whole-sequence times are **extrapolated** as "
+              "`start-up + (frames - workers) / steady rate` from these short campaigns, not measured "
+              "full runs.", ""]
+    return "\n".join(lines)
+
+
+def write_report(result: dict[str, Any], json_path: str | os.PathLike, md_path: str | os.PathLike) -> None:
+    """Write the result as JSON and Markdown."""
+    Path(json_path).write_text(json.dumps(result, indent=2) + "\n")
+    Path(md_path).write_text(markdown_report(result))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python scripts/bench_render.py [--frames N] [--campaign-frames M] [--scene S] [--out DIR]``."""
+    parser = argparse.ArgumentParser(description="Render-speed benchmark (writes render-speed.json and .md)")
+    parser.add_argument("--scene", default="scenes/wedge-49px.toml")
+    parser.add_argument("--frames", type=int, default=10, help="frames timed step by step (after a warm-up)")
+    parser.add_argument("--campaign-frames", type=int, default=12, help="frames of each timed campaign")
+    parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to time")
+    parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    parser.add_argument("--out", default="docs/benchmarks", help="folder for render-speed.json and .md")
+    args = parser.parse_args(argv)
+    for name in ("frames", "campaign_frames"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
+    result = run_benchmark(args.scene, args.frames, args.campaign_frames, tuple(args.workers), args.overrides)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_report(result, out / "render-speed.json", out / "render-speed.md")
+    print(markdown_report(result))
+    return 0
