@@ -90,7 +90,7 @@ class BenchmarkConfig:
 
     geometry: Geometry = Geometry()
     stop_geometry: Geometry = Geometry(pixels_per_lambda_f_over_d=2.0, w0_over_r=0.5, stop=True)
-    pupil_samples: tuple[int, ...] = (48, 64, 80, 96, 128, 160)
+    pupil_samples: tuple[int, ...] = (48, 64, 80, 96, 112, 128, 160)
     subpixel: tuple[int, ...] = (1, 2, 3, 4)
     rules: tuple[str, ...] = ("gauss-legendre", "midpoint")
     dtypes: tuple[str, ...] = ("float32", "float64")
@@ -230,6 +230,11 @@ def _measure(geometry: Geometry, nm: Numerics, seidel, centres, reference, timin
     bad = _alias_mask(model, seidel, centres)
     row["status"] = "alias_error" if bad.any() else "ok"
     row["n_alias_spots"] = int(bad.sum())
+    if bad.any():
+        # What the check protects against: the same numerics with the check off, on every spot.
+        unchecked = geometry.model(dataclasses.replace(nm, alias_tolerance=1.0))
+        row["alias_spot_indices"] = [int(i) for i in np.flatnonzero(bad)]
+        row["all_spots_unchecked"] = compare(unchecked(seidel, centres), reference)
     good = ~bad
     if not good.any():
         return {**row, **empty, "message": "every spot of the set fails the sampling check"}
@@ -454,18 +459,27 @@ def _row_line(r: dict) -> str:
 
 
 # ---------------------------------------------------------------------------------------------------
-_TABLE = (("N", "N", "d"), ("q", "q", "d"), ("rule", "rule", "s"), ("dtype", "dtype", "s"),
+_TABLE = (("role", "role", "s"), ("stop", "stop", ""), ("N", "N", "d"), ("q", "q", "d"), ("rule", "rule", "s"), ("dtype", "dtype", "s"),
           ("status", "status", "s"), ("alias spots", "n_alias_spots", "d"),
           ("CoG err max [px]", "centroid_err_px_max", ".2e"), ("CoG err rms [px]", "centroid_err_px_rms", ".2e"),
-          ("pixel err / peak", "pixel_err_rel_max", ".2e"), ("ms/spot batched", "ms_per_spot_batched", ".3f"),
+          ("pixel err / peak", "pixel_err_rel_max", ".2e"),
+          ("CoG err max, all spots, check off [px]", "all_spots_unchecked", ".2e"), ("ms/spot batched", "ms_per_spot_batched", ".3f"),
           ("ms/spot kernel", "ms_per_spot_kernel", ".3f"), ("ms single", "ms_per_spot_single", ".2f"),
           ("GFLOP/s", "matmul_gflops_achieved", ".1f"))
 
 
-def _table(rows: list[dict]) -> list[str]:
-    lines = ["| " + " | ".join(h for h, _, _ in _TABLE) + " |", "|" + "---|" * len(_TABLE)]
+def _table(rows: list[dict], skip: int = 0) -> list[str]:
+    """Markdown table of ``rows``; ``skip`` drops that many leading columns (role, stop)."""
+    columns = _TABLE[skip:]
+    lines = ["| " + " | ".join(h for h, _, _ in columns) + " |", "|" + "---|" * len(columns)]
     for r in rows:
-        lines.append("| " + " | ".join(_fmt(r.get(k), f) for _, k, f in _TABLE) + " |")
+        cells = []
+        for _, key, spec in columns:
+            value = r.get(key)
+            if isinstance(value, dict):
+                value = value["centroid_err_px_max"]
+            cells.append(_fmt(value, spec))
+        lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
@@ -492,7 +506,8 @@ def _markdown(res: dict) -> str:
         "itself is from finer numerics. Centroid error: Euclidean norm of the CoG difference over the window, max "
         "(and rms) over the spots. Pixel error: max |I - I_ref| / max(I_ref) per spot, max over spots. Timings: "
         "public call (sampling check included), median of repeats after a warm-up; `kernel` is the batched time "
-        "less the numpy sampling check.",
+        "less the numpy sampling check. Rows with status `alias_error` give the errors over the spots that pass the "
+        "sampling check and, in the column `all spots, check off`, over every spot with the check disabled.",
         "",
         "## Default numerics", "",
         f"Rule: {res['default_rule']} (target {res['target_centroid_px']:g} px).", "",
@@ -518,8 +533,8 @@ def _markdown(res: dict) -> str:
         f"centroid error {npm['centroid_err_px_max']:.2e} px; the default is {npm['speedup_of_default_batched']:.1f}x "
         "faster.", "",
         "## References", "", *_table(refs), "",
-        "## Sweep without a stop", "", *_table(main), "",
-        "## Stop geometry (hard edge: slow convergence in N)", "", *_table(stop), "",
+        "## Sweep without a stop", "", *_table(main, skip=2), "",
+        "## Stop geometry (hard edge: slow convergence in N)", "", *_table(stop, skip=2), "",
         "![accuracy versus time](spot-accuracy-vs-time.png)", ""]
     return "\n".join(out)
 

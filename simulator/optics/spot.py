@@ -197,8 +197,10 @@ class SpotModel:
     def __call__(self, seidel, centres, azimuth_rad=None) -> np.ndarray:
         """Pixel-integrated intensity windows, float64 (B, window, window); see the class notes."""
         coeffs, centres = self._prepare(seidel, centres, azimuth_rad)
-        self._check_sampling(coeffs, centres)
         out = np.empty((coeffs.shape[0], self.window, self.window))
+        if coeffs.shape[0] == 0:
+            return out
+        self._check_sampling(coeffs, centres)
         for sl in self._chunks(coeffs.shape[0]):
             pix = self._bin(self._intensity(self._to_dr(coeffs[sl]), self._to_dr(centres[sl, 0]),
                                             self._to_dr(centres[sl, 1])))
@@ -206,6 +208,8 @@ class SpotModel:
         return out
 
     def _check_sampling(self, coeffs: np.ndarray, centres: np.ndarray) -> np.ndarray:
+        if coeffs.shape[0] == 0:
+            return np.empty(0)
         frac = self._alias_check(coeffs, centres, self.window, self.p)
         worst = int(np.argmax(frac)) if frac.size else 0
         if frac.size and frac[worst] > self.numerics.alias_tolerance:
@@ -230,6 +234,8 @@ class SpotModel:
                 raise ValueError(f"wrt entries must be among {valid}, got {name!r}")
         seidel_a = _finite_array("seidel", seidel, (5,))
         coeffs, centres = self._prepare(seidel_a, centres, azimuth_rad)
+        if coeffs.shape[0] == 0:
+            return np.empty((0, len(wrt), self.window, self.window))
         self._check_sampling(coeffs, centres)
         azimuth = np.zeros(seidel_a.shape[0]) if azimuth_rad is None else np.broadcast_to(
             np.asarray(azimuth_rad, dtype=np.float64), (seidel_a.shape[0],))

@@ -153,7 +153,7 @@ def test_naive_fft_agrees_with_a_point_sampled_reference(result):
 def test_markdown_has_one_table_line_per_row_and_the_plot_is_a_png(result):
     _, res, paths = result
     md = paths[1].read_text()
-    body = [line for line in md.splitlines() if line.startswith("| ") and not line.startswith("| N |")]
+    body = [line for line in md.splitlines() if line.startswith("| ") and not line.startswith(("| N |", "| role |"))]
     assert len(body) == len(res["rows"])
     assert paths[2].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 

@@ -337,3 +337,9 @@ def test_unresolved_aberrations_raise_sampling_error_naming_the_numbers():
         model.check_sampling(seidel, centres)
     # The mild spot alone is accepted, and its aliasing fraction is reported below the tolerance.
     assert model.check_sampling(seidel[:1], centres[:1])[0] <= model.numerics.alias_tolerance
+
+
+def test_empty_batch_returns_empty_arrays():
+    model = SpotModel(1.5, 0.4)
+    assert model(np.zeros((0, 5)), np.zeros((0, 2))).shape == (0, 32, 32)
+    assert model.jacobian(np.zeros((0, 5)), np.zeros((0, 2))).shape == (0, 2, 32, 32)
