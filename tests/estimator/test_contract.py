@@ -30,7 +30,11 @@ DEFAULT_NOISELESS_TOL_PX = 0.05
 def make(name: str) -> estimator.Estimator:
     if name not in estimator.names():
         pytest.skip(f"estimator {name!r} is not importable yet")
-    return estimator.get(name)
+    try:
+        return estimator.get(name)
+    except FileNotFoundError as err:
+        # A learned estimator without its trained artefact (e.g. a checkpoint) cannot be built yet.
+        pytest.skip(f"estimator {name!r} lacks a file it needs: {err}")
 
 
 def noisy_batch(spots, rng: np.random.Generator, n: int) -> np.ndarray:
