@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, Flag, register
+from estimator.base import Estimate, Estimator, Flag, register, validate_inputs
 from estimator.bound import covariance_from_fisher
 
 __all__ = ["MaximumLikelihood", "MLEFit", "border_background"]
@@ -117,7 +117,8 @@ class MaximumLikelihood(Estimator):
     """Maximum-likelihood fit of ``(x, y, flux, background)`` through the spot model (module notes).
 
     Rule: maximise the shifted-Poisson log-likelihood of the window under the forward model at the prior
-    Seidel vector (zero where ``priors`` is ``None``). The optics and the noise must be those that made
+    Seidel vector (zero where ``priors`` is ``None``), given in the window's frame (azimuth 0: ``t = 0``
+    along the window's +x axis, as in the data set). The optics and the noise must be those that made
     the windows: for the synthetic data set, its manifest ``config`` (:meth:`from_dataset_config`).
 
     Parameters
@@ -146,7 +147,8 @@ class MaximumLikelihood(Estimator):
     min_flux_sigma : float
         ``Flag.NO_SIGNAL`` where ``flux < min_flux_sigma * sigma_flux`` (the fitted flux's own bound): the
         window holds no detectable spot. A fit to pure noise finds its brightest blob at 2 to 4 sigma
-        (``docs/bound-and-mle.md`` gives the measured rates); the data set's faintest spots sit at >= 4.8.
+        (200 all-background windows: median 2.6, maximum 3.98); the data set's faintest spots sit at 4.8
+        or more at their truth, so 4 flags every noise window seen and a few of the faintest spots.
     alias_tolerance : float
         Fraction of pupil energy allowed to alias (``Numerics.alias_tolerance``) during the fit, at least
         the numerics' own. The data set's draws pass 1e-7 at their truth, but a prior at the corner of the
@@ -167,7 +169,7 @@ class MaximumLikelihood(Estimator):
     ltol: float = 1e-6
     max_step_px: float = 1.0
     margin_px: float = 2.0
-    min_flux_sigma: float = 3.0
+    min_flux_sigma: float = 4.0
     alias_tolerance: float = 1e-4
 
     def __post_init__(self) -> None:
@@ -216,11 +218,12 @@ class MaximumLikelihood(Estimator):
         sigma = np.sqrt(np.stack([fit.covariance[:, 0, 0], fit.covariance[:, 1, 1]], axis=1))
         return Estimate(fit.theta[:, :2], sigma, fit.flags)
 
-    def fit(self, windows: np.ndarray, priors: np.ndarray | None = None) -> MLEFit:
-        """Fit validated ``(B, H, W)`` float64 windows (ADU) with priors ``(B, 5)`` rad or ``None``.
+    def fit(self, windows: Any, priors: Any = None) -> MLEFit:
+        """Fit ``(B, H, W)`` windows (ADU, any real dtype) with priors ``(B, 5)`` rad or ``None``.
 
-        Returns window-pixel parameters; :meth:`estimate` adds origins and validates inputs.
+        Inputs are checked as by :meth:`estimate`; the parameters are in window pixels (no origins).
         """
+        windows, priors, _ = validate_inputs(windows, priors)
         b, h, w = windows.shape
         if h != self.window or w != self.window:
             raise ValueError(f"windows: size {h} x {w} does not match the model window {self.window} "

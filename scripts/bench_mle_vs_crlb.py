@@ -6,6 +6,9 @@ Writes ``docs/benchmarks/mle-vs-crlb.json`` and ``.md`` (``estimator.bound_eval`
     doublespot dataset --n 10000 --seed 0 --out /tmp/ds10k --no-progress   # a 1,500-spot test split
     python scripts/bench_mle_vs_crlb.py --data /tmp/ds10k --split test
     python scripts/bench_mle_vs_crlb.py --data /tmp/ds10k --quick          # first 300 spots
+    doublespot dataset --n 50000 --seed 0 --out /tmp/ds50k --no-progress   # the 7,500-spot test split
+    python scripts/bench_mle_vs_crlb.py --data /tmp/ds50k --gammas --no-zero-prior \
+        --out docs/benchmarks/mle-vs-crlb-7500                              # exact prior only
 
 The perturbed priors draw from ``numpy.random.default_rng(--seed)``.
 """
@@ -25,6 +28,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="only the first 300 spots of the split")
     parser.add_argument("--n-max", type=int, default=None, help="only the first N spots (overrides --quick)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the prior perturbations")
+    parser.add_argument("--gammas", type=float, nargs="*", default=[0.05, 0.1, 0.2],
+                        help="relative prior perturbations (none: exact prior only)")
+    parser.add_argument("--no-zero-prior", action="store_true", help="skip the run with the prior set to zero")
     parser.add_argument("--out", default=str(ROOT / "docs" / "benchmarks" / "mle-vs-crlb"),
                         help="output stem: writes STEM.json and STEM.md")
     args = parser.parse_args(argv)
@@ -34,7 +40,8 @@ def main(argv: list[str] | None = None) -> int:
     from estimator.bound_eval import evaluate_mle_vs_crlb, format_markdown, write_report
 
     n_max = args.n_max if args.n_max is not None else (300 if args.quick else None)
-    report = evaluate_mle_vs_crlb(args.data, args.split, n_max=n_max, rng=np.random.default_rng(args.seed))
+    report = evaluate_mle_vs_crlb(args.data, args.split, n_max=n_max, gammas=tuple(args.gammas),
+                                  rng=np.random.default_rng(args.seed), zero_prior=not args.no_zero_prior)
     report["perturbation_seed"] = args.seed
     js, md = write_report(report, args.out)
     print(format_markdown(report))
