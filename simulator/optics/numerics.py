@@ -44,7 +44,10 @@ class Numerics:
         value (energy beyond it ``tail_amplitude**2``).
     alias_tolerance : float
         Largest allowed fraction of the pupil energy whose light, by its local phase gradient, would
-        land outside the alias-free field of the pupil sampling; above it the model raises.
+        land outside the alias-free field of the pupil sampling; above it the model raises.  Aliased
+        light lands somewhere in the window, so it moves a centroid by at most about ``window / 2``
+        times this fraction: the benchmark measured 7.5e-6 px for a fraction of 1.7e-7 and 7.8e-5 px
+        for 4.3e-6, so 1e-6 keeps the aliasing error near 2e-5 px, within the 1e-4 px target.
     batch_size : int
         Spots evaluated per Dr.Jit launch (memory bound: about ``batch_size * N^2 * 40`` bytes).
     """
@@ -54,7 +57,7 @@ class Numerics:
     subpixel_rule: str = "gauss-legendre"
     dtype: str = "float32"
     tail_amplitude: float = 1e-6
-    alias_tolerance: float = 1e-7
+    alias_tolerance: float = 1e-6
     batch_size: int = 1024
 
     def __post_init__(self) -> None:

@@ -99,5 +99,5 @@ def naive_fft_windows(p: float, w0_over_r: float, seidel, centres, window: int =
         inten = np.abs(spec) ** 2 * norm
         r0 = n_grid // 2 - c0[1]
         c0x = n_grid // 2 - c0[0]
-        out[i] = inten[r0:r0 + window, c0x:c0x + window] if half else inten
+        out[i] = inten[r0:r0 + window, c0x:c0x + window]
     return out
