@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import importlib
 
+from estimator.net import estimator as _estimators  # noqa: F401  (registers "net", "net-notoken")
+
 _EXPORTS = {
     "AberrationConditionedNet": "estimator.net.model",
     "NetConfig": "estimator.net.model",

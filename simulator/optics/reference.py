@@ -89,7 +89,6 @@ def naive_fft_windows(p: float, w0_over_r: float, seidel, centres, window: int =
     v = coords[:, None]
     amp = np.exp(-(u * u + v * v) / w0_over_r ** 2)
     norm = step ** 4 / ((2.0 * p) ** 2 * float((amp ** 2).sum()) * step ** 2)
-    half = window // 2
     out = np.empty((seidel.shape[0], window, window))
     for i in range(seidel.shape[0]):
         c0 = np.floor(centres[i]).astype(int)
