@@ -14,6 +14,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "dataset": ("simulator.dataset.cli", "Generate the synthetic spot data set (paper Section 2.2)"),
     "model-info": ("estimator.net.cli_info", "Parameters, FLOPs and multiply-adds of the network"),
     "train": ("estimator.net.cli", "Train the aberration-conditioned network on a data set"),
+    "export-onnx": ("estimator.net.cli_export", "Export a trained network to ONNX and check it against PyTorch"),
     "trace": ("simulator.geometry.cli", "Trace a wedge scene's spots (positions, powers, Seidel vectors)"),
     "render": ("simulator.render.cli", "Render a scene's frames to OpenEXR as a resumable campaign"),
     "preview": ("simulator.render.cli_preview", "Write a PNG preview of a frame with its spots marked"),

@@ -1,0 +1,192 @@
+"""Writing the accuracy-versus-time report: ``accuracy-vs-time.json`` and its Markdown tables.
+
+The Markdown holds, in this order: the run (data, machine, threads, command); loud warnings for any
+result below the Cramer-Rao bound; the overall table; the Pareto front; the per-SNR-bin table; the prior
+sensitivity; the 18 aberration conditions; the skipped estimators; and, apart and labelled as such, the
+numbers the paper reports (:data:`PAPER_REFERENCE`), which this project does not reproduce here.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+from typing import Any
+
+__all__ = ["PAPER_REFERENCE", "write_json", "format_markdown", "write_markdown"]
+
+PAPER_REFERENCE: tuple[tuple[str, str, str], ...] = (
+    ("network RMSE over the 18 composite aberration conditions and noise levels", "0.011 - 0.021 px",
+     "Abstract; Section 3.1 (Figure 3(3)); Conclusions"),
+    ("network RMSE with a 10 % prior perturbation (gamma = 0.10, eq. 8)", "0.032 px (from 0.021 px)",
+     "Section 3.1, prior sensitivity"),
+    ("network RMSE with the Seidel prior forced to zero (uninformed ablation)", "0.152 px",
+     "Section 3.1, prior sensitivity"),
+)
+"""``(quantity, value, where in the paper)``: the paper's headline simulation numbers, quoted verbatim
+from ``aberration-conditioned-centroiding`` (the paper), not results of this project."""
+
+
+def write_json(report: dict, path: str | os.PathLike) -> Path:
+    """Write ``report`` as indented JSON (NaN and inf are not valid JSON: the report holds ``null``)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
+    os.replace(tmp, path)
+    return path
+
+
+def _f(value: Any, digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "-"
+    return f"{value:.{digits}f}"
+
+
+def _rate(value: Any) -> str:
+    if value is None:
+        return "-"
+    return f"{value:,.0f}" if value >= 10 else f"{value:.2f}"
+
+
+def _overall_table(report: dict) -> list[str]:
+    rows = ["| estimator | RMSE | RMSE x | RMSE y | RMSE/CRLB | median | p95 | bias x | bias y | spots/s batched "
+            "| us/spot | spots/s single | flagged |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for name, r in report["estimators"].items():
+        rows.append(
+            f"| {name} | {_f(r['rmse_px'])} | {_f(r['rmse_x_px'])} | {_f(r['rmse_y_px'])} | {_f(r['rmse_over_crlb'], 3)} "
+            f"| {_f(r['median_err_px'])} | {_f(r['p95_err_px'])} | {_f(r['bias_x_px'])} | {_f(r['bias_y_px'])} "
+            f"| {_rate(r['spots_per_s'])} | {_f(r['us_per_spot'], 1)} | {_rate(r['spots_per_s_single'])} "
+            f"| {r['flags']['any']} |")
+    bound = next(iter(report["estimators"].values()), None)
+    if bound is not None:
+        rows.append(f"| *CRLB* | {_f(bound['crlb_px'])} | | | 1 | | | | | | | | |")
+    return rows
+
+
+def _bin_table(report: dict) -> list[str]:
+    names = list(report["estimators"])
+    if not names:
+        return []
+    bins = report["estimators"][names[0]]["by_snr_bin"]
+    head = "| SNR dB | n | CRLB | " + " | ".join(f"{n} RMSE (/CRLB)" for n in names) + " |"
+    rows = [head, "|" + "---|" * (3 + len(names))]
+    for k, b in enumerate(bins):
+        cells = []
+        for name in names:
+            r = report["estimators"][name]["by_snr_bin"][k]
+            cells.append(f"{_f(r['rmse_px'])} ({_f(r['rmse_over_crlb'], 2)})")
+        rows.append(f"| {b['snr_db_lo']:g}-{b['snr_db_hi']:g} | {b['n']} | {_f(b['crlb_px'])} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def _sensitivity_table(report: dict) -> list[str]:
+    sens = report.get("prior_sensitivity", {})
+    ests = sens.get("estimators", {})
+    if not ests:
+        return [sens.get("note", "No estimator that uses priors was run.")]
+    labels = list(next(iter(ests.values())))
+    rows = [f"{sens['n']} spots (seeded subset), perturbation {sens['perturbation']}; bound {sens['bound']}. "
+            "RMSE in px (RMSE / CRLB).", "",
+            "| estimator | " + " | ".join(labels) + " |", "|" + "---|" * (1 + len(labels))]
+    for name, by_label in ests.items():
+        rows.append(f"| {name} | " + " | ".join(
+            f"{_f(by_label[k]['rmse_px'])} ({_f(by_label[k]['rmse_over_crlb'], 2)})" for k in labels) + " |")
+    return rows
+
+
+def _conditions_table(report: dict) -> list[str]:
+    cond = report.get("conditions", {}).get("conditions", [])
+    if not cond:
+        return ["Not run."]
+    names = list(cond[0]["estimators"])
+    c = report["conditions"]
+    rows = [f"{c['n_per_condition']} noisy spots per condition, peak SNR uniform over "
+            f"{c['snr_db_range'][0]:g}-{c['snr_db_range'][1]:g} dB, truth uniform within the data set's translation "
+            f"range, seed {c['seed']}; prior = the condition's exact Seidel vector. RMSE in px (RMSE / CRLB).", "",
+            "| condition | S1..S5 (rad) | CRLB | " + " | ".join(names) + " |", "|" + "---|" * (3 + len(names))]
+    for row in cond:
+        s = ", ".join(f"{v:.2f}" for v in row["seidel_rad"])
+        rows.append(f"| {row['name']} | {s} | {_f(row['crlb_px'])} | " + " | ".join(
+            f"{_f(row['estimators'][n]['rmse_px'])} ({_f(row['estimators'][n]['rmse_over_crlb'], 2)})"
+            for n in names) + " |")
+    return rows
+
+
+def format_markdown(report: dict, figures: list[str] | None = None) -> str:
+    """The Markdown report of :func:`estimator.evaluate.runner.evaluate`'s ``report``."""
+    d, m = report["data"], report["machine"]
+    load = m.get("load_average_start")
+    lines = [
+        "# Accuracy versus time of the spot estimators",
+        "",
+        f"Data: `{d['dir']}`, split `{d['split']}`, {d['n']} of {d['n_split']} spots"
+        f"{' (quick mode: seeded subset)' if d['quick'] else ''}; manifest sha256 `{d['manifest_sha256'][:16]}...`.",
+        f"Priors: {report['priors']}. Bound: {report['bound']}.",
+        f"Machine: {m['cpu_model']}, {m['cores']} logical cores, torch threads {m.get('torch_threads')}, "
+        f"Dr.Jit threads {m.get('drjit_threads')}, load average {load} at the start and {m.get('load_average')} "
+        f"at the end (a shared machine: throughput is indicative). Threads requested: {report['threads']}.",
+        f"Command: `{report['command']}`",
+        "",
+    ]
+    if report["below_crlb"]:
+        lines += ["## WARNING: results below the Cramer-Rao bound", "",
+                  "An RMSE significantly below the bound is a bug (truth leaking into an estimate, a bound for other "
+                  "optics or noise, a wrong reference), never a result:", ""]
+        for b in report["below_crlb"]:
+            lines.append(f"- {b['where']}, SNR {b['snr_db_lo']}..{b['snr_db_hi']} dB: RMSE/CRLB "
+                         f"{b['rmse_over_crlb']:.3f} < {b['threshold']:.3f} (n = {b['n']})")
+        lines.append("")
+    lines += [
+        "## Overall",
+        "",
+        "Errors `estimate - truth` in px over every spot (flagged ones included); RMSE = sqrt(mean(dx^2 + dy^2)); "
+        "median and p95 of the distance error; spots/s batched after a warm-up, and one spot per call.",
+        "",
+        *_overall_table(report),
+        "",
+        "## Pareto front of error against time",
+        "",
+        "Estimators no other one beats on both RMSE and time per spot (fastest first): "
+        + (", ".join(f"`{n}`" for n in report["pareto_front"]) or "none") + ".",
+        "",
+        "## Per SNR bin",
+        "",
+        *_bin_table(report),
+        "",
+        "## Prior sensitivity",
+        "",
+        *_sensitivity_table(report),
+        "",
+        "## The 18 composite aberration conditions",
+        "",
+        *_conditions_table(report),
+        "",
+    ]
+    if report["skipped"]:
+        lines += ["## Skipped estimators", ""]
+        lines += [f"- `{n}`: {why}" for n, why in report["skipped"].items()]
+        lines.append("")
+    lines += [
+        "## Reported by the paper, not reproduced here",
+        "",
+        "The paper's own headline simulation numbers, for reference only (its data, optics and noise differ "
+        "from this project's; none of these numbers was measured by this project):",
+        "",
+        "| quantity (paper) | value (paper) | where |",
+        "|---|---|---|",
+        *[f"| {q} | {v} | {w} |" for q, v, w in PAPER_REFERENCE],
+        "",
+    ]
+    if figures:
+        lines += ["## Figures", ""] + [f"![{Path(f).stem}]({Path(f).name})" for f in figures] + [""]
+    return "\n".join(lines)
+
+
+def write_markdown(report: dict, path: str | os.PathLike, figures: list[str] | None = None) -> Path:
+    """Write :func:`format_markdown` to ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(format_markdown(report, figures))
+    return path

@@ -1,0 +1,369 @@
+"""The accuracy-versus-time evaluation of every estimator on a data-set split.
+
+Steps of :func:`evaluate` (one fixed order):
+
+1. Load the split (quick mode: a seeded subset) and the manifest; its ``config`` gives the spot model,
+   numerics and noise for the bound and for estimators that model the optics (``mle``).
+2. The Cramer-Rao bound of every spot at its truth, true Seidel vector, signal, background and read noise
+   (:func:`estimator.bound.crlb` with the data set's own ``SpotModel``).
+3. Every available estimator (``net*`` without a checkpoint is skipped with a note) localizes every spot
+   with the true Seidel vectors as priors, timed batched after a warm-up and one spot at a time; errors
+   against the truth give the overall and per-SNR-bin statistics (:mod:`estimator.evaluate.metrics`) and
+   the flag counts. Every spot counts, flagged or not: an estimator answers for all of them.
+4. Prior sensitivity for the estimators that use priors (:data:`PRIOR_USERS`): perturbed priors
+   ``S_i (1 + gamma eps)`` (paper eq. 8, ``estimator.bound_eval.perturb_priors``) and the zero prior, on a
+   seeded subset; the bound stays the one at the true Seidel vector.
+5. The 18 composite aberration conditions (:mod:`estimator.evaluate.conditions`), rendered afresh.
+6. ``below_crlb``: every bin or condition whose RMSE lies significantly below its bound
+   (:func:`estimator.evaluate.metrics.find_below_crlb`).
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estimator.evaluate import metrics
+from estimator.evaluate.timing import machine_info, set_threads, single_spot_rate, timed_estimate
+
+__all__ = ["EvaluationSettings", "EvaluationResult", "PRIOR_USERS", "GAMMAS", "build_estimators", "evaluate"]
+
+PRIOR_USERS: tuple[str, ...] = ("mle", "net")
+"""Estimators whose answer depends on the Seidel prior (``net-notoken`` ignores it by construction)."""
+
+GAMMAS: tuple[float, ...] = (0.05, 0.1, 0.2)
+"""Relative prior perturbations of the sensitivity table (paper eq. 8)."""
+
+_FLAG_NAMES = ("NO_SIGNAL", "FALLBACK", "NOT_CONVERGED", "OUTSIDE_WINDOW", "INVALID")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluationSettings:
+    """What :func:`evaluate` runs.
+
+    Parameters
+    ----------
+    data_dir : str
+        Data set folder (``manifest.json`` and shards).
+    split : str
+        ``"train"``, ``"val"`` or ``"test"``.
+    quick : bool
+        Use a seeded subset of ``quick_n`` spots of the split (CI mode).
+    quick_n : int
+        Subset size in quick mode, >= 1.
+    estimators : tuple of str or None
+        Names to run (``None``: every registered one).
+    options : dict
+        Per-estimator constructor options, ``{name: {key: value}}`` (e.g. ``{"net": {"checkpoint": p}}``).
+    threads : int or None
+        torch and Dr.Jit threads (``None``: their defaults).
+    seed : int
+        Seed of the quick subset, the sensitivity subset, the prior perturbations and the condition spots.
+    sensitivity_n : int
+        Spots of the prior-sensitivity subset (all of the split's spots if fewer), >= 1.
+    conditions_n : int
+        Spots rendered per aberration condition, >= 0 (0 skips the conditions).
+    conditions_seed : int
+        Data set seed of the condition spots (sample ``i`` of condition ``k`` uses
+        ``SeedSequence([conditions_seed, k * conditions_n + i])``), apart from the data set's own seed.
+    single_n : int
+        At most this many single-spot calls per estimator for ``spots_per_s_single``, >= 1.
+    single_budget_s : float
+        Wall seconds allowed per estimator for the single-spot timing, > 0.
+    """
+
+    data_dir: str
+    split: str = "test"
+    quick: bool = False
+    quick_n: int = 300
+    estimators: tuple[str, ...] | None = None
+    options: dict = dataclasses.field(default_factory=dict)
+    threads: int | None = None
+    seed: int = 0
+    sensitivity_n: int = 2000
+    conditions_n: int = 200
+    conditions_seed: int = 1000
+    single_n: int = 200
+    single_budget_s: float = 10.0
+
+    def __post_init__(self) -> None:
+        if self.split not in ("train", "val", "test"):
+            raise ValueError(f"split: {self.split!r} must be one of 'train', 'val', 'test'")
+        for name, lo in (("quick_n", 1), ("sensitivity_n", 1), ("conditions_n", 0), ("single_n", 1), ("seed", 0),
+                         ("conditions_seed", 0)):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+                raise ValueError(f"{name}: {value!r} must be an integer >= {lo}")
+        if not (isinstance(self.single_budget_s, (int, float)) and self.single_budget_s > 0):
+            raise ValueError(f"single_budget_s: {self.single_budget_s!r} must be a number > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class EvaluationResult:
+    """The report and the arrays the figures need.
+
+    Attributes
+    ----------
+    report : dict
+        The JSON-serialisable report (``accuracy-vs-time.json``).
+    errors : dict
+        ``name -> (B, 2)`` float64 errors ``estimate - truth`` in px on the evaluated split.
+    snr_db : numpy.ndarray
+        ``(B,)`` SNR of those spots.
+    sigma_xy : numpy.ndarray
+        ``(B, 2)`` per-axis bound of those spots, px.
+    """
+
+    report: dict
+    errors: dict
+    snr_db: np.ndarray
+    sigma_xy: np.ndarray
+
+
+def build_estimators(names: list[str] | tuple[str, ...] | None, config: dict, options: dict | None = None
+                     ) -> tuple[dict[str, Any], dict[str, str]]:
+    """Construct the estimators to run.
+
+    An estimator class with a ``from_dataset_config(config, **options)`` constructor (``mle``) is built
+    from the manifest's ``config`` so it models the same optics and noise as the data; others from
+    ``estimator.get(name, **options)``. A missing checkpoint (``FileNotFoundError``) skips that estimator.
+
+    Returns
+    -------
+    estimators : dict
+        ``name -> Estimator`` in the order asked.
+    skipped : dict
+        ``name -> reason``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name (listing the known ones) or options an estimator rejects.
+    """
+    import estimator
+
+    options = options or {}
+    known = estimator.names()
+    chosen = list(known) if names is None else list(names)
+    unknown = [n for n in chosen if n not in known] + [n for n in options if n not in known]
+    if unknown:
+        raise ValueError(f"estimators: unknown {unknown}; known: {', '.join(known)}")
+    built, skipped = {}, {}
+    for name in chosen:
+        opts = dict(options.get(name, {}))
+        try:
+            est = estimator.get(name, **opts)
+        except FileNotFoundError as err:
+            skipped[name] = str(err)
+            continue
+        factory = getattr(type(est), "from_dataset_config", None)
+        if factory is not None:
+            est = factory(config, **opts)
+        built[name] = est
+    return built, skipped
+
+
+def _subset(n: int, k: int, rng: np.random.Generator) -> np.ndarray:
+    return np.arange(n) if k >= n else np.sort(rng.choice(n, size=k, replace=False))
+
+
+def _flag_counts(flags: np.ndarray) -> dict[str, int]:
+    from estimator.base import Flag
+
+    out = {name.lower(): int(np.count_nonzero(flags & int(Flag[name]))) for name in _FLAG_NAMES}
+    out["any"] = int(np.count_nonzero(flags))
+    return out
+
+
+def _bound(data: dict[str, np.ndarray], model: Any, chunk: int = 1000) -> np.ndarray:
+    """``(B, 2)`` per-axis bound at the truth, in chunks (the Jacobian holds ``2 W^2`` floats per spot)."""
+    from estimator.bound import crlb
+
+    n = data["seidel"].shape[0]
+    out = np.empty((n, 2))
+    for lo in range(0, n, chunk):
+        sl = slice(lo, lo + chunk)
+        b = crlb(data["seidel"][sl], data["truth_xy"][sl], data["signal_e"][sl], data["background_e"][sl],
+                 data["read_noise_e"][sl], model=model)
+        out[sl] = np.stack([b.sigma_x, b.sigma_y], axis=1)
+    return out
+
+
+def _accuracy(err: np.ndarray, sigma_xy: np.ndarray, snr_db: np.ndarray) -> dict[str, Any]:
+    overall = metrics.error_summary(err, sigma_xy)
+    return {**overall, "by_snr_bin": metrics.by_snr_bin(err, sigma_xy, snr_db)}
+
+
+def evaluate(settings: EvaluationSettings, command: str = "",
+             log: Callable[[str], None] = print) -> EvaluationResult:
+    """Run the evaluation (module notes) and return the report with the arrays for the figures.
+
+    Parameters
+    ----------
+    settings : EvaluationSettings
+        What to run.
+    command : str
+        The command line, recorded in the report.
+    log : callable
+        Receives one line per step (progress and warnings).
+    """
+    from estimator.bound_eval import perturb_priors
+    from estimator.evaluate.conditions import CONDITIONS, dataset_config, render_conditions
+    from simulator.dataset import load_split
+    from simulator.dataset.generate import spot_model
+
+    t_start = time.perf_counter()
+    set_threads(settings.threads)
+    directory = Path(settings.data_dir)
+    manifest_path = directory / "manifest.json"
+    if not manifest_path.is_file():
+        raise ValueError(f"data_dir: {str(directory)!r} holds no manifest.json (make one with `doublespot dataset`)")
+    manifest_bytes = manifest_path.read_bytes()
+    manifest = json.loads(manifest_bytes)
+    if "config" not in manifest:
+        raise ValueError(f"data_dir: {str(manifest_path)!r} has no 'config' (spot model and noise settings)")
+    config = manifest["config"]
+    ds_config = dataset_config(config)
+    model = spot_model(ds_config)
+    load0 = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+
+    full = load_split(directory, settings.split)
+    n_split = full["windows"].shape[0]
+    keep = _subset(n_split, settings.quick_n, np.random.default_rng([settings.seed, 1])) if settings.quick \
+        else np.arange(n_split)
+    data = {k: v[keep] for k, v in full.items()}
+    n = keep.size
+    log(f"data: {directory} split {settings.split}: {n} of {n_split} spots")
+
+    t0 = time.perf_counter()
+    sigma_xy = _bound(data, model)
+    log(f"bound: {n} spots in {time.perf_counter() - t0:.1f} s")
+
+    ests, skipped = build_estimators(settings.estimators, config, settings.options)
+    for name, reason in skipped.items():
+        log(f"skip {name}: {reason}")
+    windows, truth, seidel, snr = data["windows"], data["truth_xy"], data["seidel"], data["snr_db"]
+
+    results: dict[str, Any] = {}
+    errors: dict[str, np.ndarray] = {}
+    for name, est in ests.items():
+        result, seconds = timed_estimate(est, windows, seidel)
+        err = result.xy - truth
+        errors[name] = err
+        single = single_spot_rate(est, windows, seidel, settings.single_n, settings.single_budget_s)
+        row = _accuracy(err, sigma_xy, snr)
+        row.update({"spots_per_s": n / seconds, "us_per_spot": 1e6 * seconds / n, "batch_seconds": seconds,
+                    **single, "flags": _flag_counts(result.flags), "options": _jsonable(settings.options.get(name, {}))})
+        results[name] = row
+        log(f"{name}: RMSE {_fmt(row['rmse_px'], 4)} px, RMSE/CRLB {_fmt(row['rmse_over_crlb'], 3)}, "
+            f"{row['spots_per_s']:.0f} spots/s batched, {_fmt(single['spots_per_s_single'], 0)} single")
+
+    sensitivity = _prior_sensitivity(ests, data, sigma_xy, settings, perturb_priors, log)
+    conditions = _conditions(ests, ds_config, model, settings, render_conditions, CONDITIONS, log)
+
+    below = []
+    for name, row in results.items():
+        below += metrics.find_below_crlb([row], f"{name}: {settings.split} overall")
+        below += metrics.find_below_crlb(row["by_snr_bin"], f"{name}: {settings.split}")
+    for cond in conditions.get("conditions", []):
+        for name, row in cond["estimators"].items():
+            below += metrics.find_below_crlb([row], f"{name}: condition {cond['name']!r}")
+
+    front = metrics.pareto_front({k: (v["rmse_px"], v["us_per_spot"]) for k, v in results.items()})
+    machine = machine_info()
+    machine["load_average_start"] = load0
+    report = {
+        "format": "doublespot-accuracy-vs-time/1",
+        "command": command,
+        "data": {"dir": str(directory), "manifest_sha256": hashlib.sha256(manifest_bytes).hexdigest(),
+                 "split": settings.split, "n": int(n), "n_split": int(n_split), "quick": settings.quick,
+                 "subset_seed": settings.seed if settings.quick else None, "config": config},
+        "machine": machine,
+        "threads": settings.threads,
+        "priors": "true Seidel vectors of each spot (exact prior)",
+        "bound": "shifted-Poisson CRLB of (x, y, flux, background) at the truth (estimator.bound.crlb), "
+                 "crlb_px = sqrt(mean(sigma_x^2 + sigma_y^2)) over the same spots",
+        "snr_edges_db": list(metrics.SNR_EDGES_DB),
+        "below_crlb_rule": {"margin": metrics.BOUND_MARGIN, "sigmas": metrics.BELOW_CRLB_SIGMAS},
+        "estimators": results,
+        "skipped": skipped,
+        "pareto_front": front,
+        "prior_sensitivity": sensitivity,
+        "conditions": conditions,
+        "below_crlb": below,
+        "wall_seconds": time.perf_counter() - t_start,
+    }
+    for item in below:
+        log(f"WARNING: BELOW THE CRAMER-RAO BOUND (a bug, not a result): {item['where']} "
+            f"SNR {item['snr_db_lo']}..{item['snr_db_hi']} dB: RMSE/CRLB {item['rmse_over_crlb']:.3f} "
+            f"< {item['threshold']:.3f} (n = {item['n']})")
+    return EvaluationResult(report, errors, snr, sigma_xy)
+
+
+def _fmt(value: float | None, digits: int) -> str:
+    return "-" if value is None else f"{value:.{digits}f}"
+
+
+def _jsonable(value: Any) -> Any:
+    return json.loads(json.dumps(value, default=str))
+
+
+def _prior_sensitivity(ests: dict, data: dict, sigma_xy: np.ndarray, settings: EvaluationSettings,
+                       perturb_priors: Callable, log: Callable[[str], None]) -> dict[str, Any]:
+    users = [name for name in ests if name in PRIOR_USERS]
+    if not users:
+        return {"estimators": {}, "n": 0, "note": "no estimator that uses priors was run"}
+    n = data["windows"].shape[0]
+    keep = _subset(n, settings.sensitivity_n, np.random.default_rng([settings.seed, 2]))
+    rng = np.random.default_rng([settings.seed, 3])
+    seidel = data["seidel"][keep]
+    priors = {"exact": seidel}
+    for g in GAMMAS:
+        priors[f"gamma={g:g}"] = perturb_priors(seidel, g, rng)
+    priors["zero"] = np.zeros_like(seidel)
+    windows, truth, snr, sig = data["windows"][keep], data["truth_xy"][keep], data["snr_db"][keep], sigma_xy[keep]
+    out: dict[str, Any] = {}
+    for name in users:
+        rows = {}
+        for label, prior in priors.items():
+            result = ests[name].estimate(windows, prior)
+            err = result.xy - truth
+            row = _accuracy(err, sig, snr)
+            row["flags"] = _flag_counts(result.flags)
+            rows[label] = row
+            log(f"prior sensitivity {name} {label}: RMSE {_fmt(row['rmse_px'], 4)} px")
+        out[name] = rows
+    return {"estimators": out, "n": int(keep.size), "seed": settings.seed,
+            "perturbation": "S_i (1 + gamma eps), eps ~ N(0, 1) per spot and coefficient (paper eq. 8)",
+            "bound": "at the true Seidel vector"}
+
+
+def _conditions(ests: dict, ds_config: Any, model: Any, settings: EvaluationSettings, render: Callable,
+                conditions: tuple, log: Callable[[str], None]) -> dict[str, Any]:
+    if settings.conditions_n == 0 or not ests:
+        return {"conditions": [], "n_per_condition": 0}
+    t0 = time.perf_counter()
+    seed = settings.conditions_seed
+    samples = render(ds_config, settings.conditions_n, seed, conditions)
+    log(f"conditions: {len(conditions)} x {settings.conditions_n} spots rendered in {time.perf_counter() - t0:.1f} s")
+    rows = []
+    for cond, data in zip(conditions, samples):
+        sig = _bound(data, model)
+        row = {"name": cond.name, "seidel_rad": list(cond.seidel_rad), "n": int(data["windows"].shape[0]),
+               "crlb_px": float(np.sqrt(np.mean((sig ** 2).sum(axis=1)))), "estimators": {}}
+        for name, est in ests.items():
+            result = est.estimate(data["windows"], data["seidel"])
+            summary = metrics.error_summary(result.xy - data["truth_xy"], sig)
+            summary["flags_any"] = int(np.count_nonzero(result.flags))
+            row["estimators"][name] = summary
+        rows.append(row)
+    log(f"conditions: estimated in {time.perf_counter() - t0:.1f} s")
+    return {"conditions": rows, "n_per_condition": settings.conditions_n, "seed": seed,
+            "snr_db_range": list(ds_config.snr_db_range), "priors": "the condition's exact Seidel vector"}
