@@ -19,6 +19,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "render": ("simulator.render.cli", "Render a scene's frames to OpenEXR as a resumable campaign"),
     "preview": ("simulator.render.cli_preview", "Write a PNG preview of a frame with its spots marked"),
     "evaluate": ("estimator.evaluate.cli", "Accuracy versus time of every estimator against the Cramer-Rao bound"),
+    "spacing": ("estimator.spacing.cli", "Spacing invariance: simulated double-spot test and rendered bench"),
 }
 
 

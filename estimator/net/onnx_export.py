@@ -1,0 +1,446 @@
+"""ONNX deployment of the network: export, onnxruntime inference, parity with PyTorch, CPU throughput.
+
+The exported graph is the whole :class:`~estimator.net.model.AberrationConditionedNet` in eval mode,
+preprocessing included (peak normalisation, standardisation, Seidel scaling and the output scale are
+buffers of the model, so they become constants of the graph):
+
+=========== ============ ========= ===================================================================
+name        shape        dtype     meaning
+=========== ============ ========= ===================================================================
+``windows`` (B, 32, 32)  float32   raw spot windows in photo-electrons, indexed [sample, row, col]
+``priors``  (B, 5)       float32   Seidel prior [S1 spherical, S2 coma, S3 astig, S4 defocus, S5 tilt], rad
+``bias_px`` (B, 2)       float32   predicted CoG bias (dx, dy) = CoG - truth, px, x = column, y = row
+=========== ============ ========= ===================================================================
+
+``B`` is a dynamic axis. A network trained without the condition token (``net-notoken``) is exported with
+the same two inputs; its ``priors`` input is present and unused, so one caller serves both variants.
+The opset is :data:`ONNX_OPSET` (17, the first with ``LayerNormalization``), written by PyTorch's
+TorchScript-based exporter (``torch.onnx.export(..., dynamo=False)``), which needs only ``onnx``.
+
+The model's description travels in the file's metadata (keys :data:`METADATA_PREFIX` + ``net_config``,
+``normalisation``, ``condition``, ``manifest_hash``, ``epoch``, ``torch``, ``opset``), readable with
+:attr:`OnnxPredictor.metadata` or any ONNX tool.
+
+float32 is the network's own precision (see the model's notes); positions are formed in float64 outside the
+graph (:meth:`OnnxPredictor.__call__`), as in :class:`~estimator.net.predict.NetPredictor`.
+"""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import statistics
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from estimator.net.checkpoint import load_checkpoint, model_from_checkpoint
+from estimator.net.model import N_SEIDEL, WINDOW_PX, AberrationConditionedNet
+
+__all__ = [
+    "ONNX_OPSET", "OPSET_RANGE", "PARITY_ATOL_PX", "PARITY_RTOL", "PAPER_EDGE_PROJECTION", "METADATA_PREFIX",
+    "export_onnx", "export_checkpoint", "OnnxPredictor", "torch_bias", "parity", "parity_tolerance_px",
+    "spot_inputs", "random_inputs",
+    "measure_throughput", "throughput_markdown",
+]
+
+ONNX_OPSET = 17
+"""Default opset: 17 introduces ``LayerNormalization``, so the transformer's layer norms stay single ops."""
+
+OPSET_RANGE = (17, 20)
+"""Opsets accepted by :func:`export_onnx`: from 17 (above) to 20, the TorchScript exporter's newest."""
+
+PARITY_ATOL_PX = 1e-5
+PARITY_RTOL = 1e-5
+"""Accepted |onnxruntime - PyTorch| on the bias: ``PARITY_ATOL_PX + PARITY_RTOL * max|bias|`` px, with
+``max|bias|`` the largest reference bias of the batch compared. Both run the same float32 graph with
+different kernels (summation order, fused ops), so they differ by float32 rounding, which scales with the
+output: measured ~1e-6 of the largest bias (2e-7 px at 0.24 px, 7e-6 px at 6.5 px; ``docs/deployment.md``),
+about 8 float32 epsilons. The bound leaves a factor of 10 or more over that and stays 100 times below the
+1e-2 px localisation target for biases up to 10 px, so an export that passes changes no reported figure."""
+
+METADATA_PREFIX = "doublespot."
+
+PAPER_EDGE_PROJECTION = {
+    "source": "paper Section 5 (projection, not a measurement)",
+    "assumed_compute_tops": 5.0,
+    "single_spot_latency_ms": (0.1, 0.5),
+    "throughput_hz": (2_000.0, 10_000.0),
+    "note": "5 TOPS space-grade edge processor with an order-of-magnitude penalty for memory bandwidth "
+            "and data transfer; 2.27 M parameters, 0.115 GFLOPs per forward pass",
+}
+"""The paper's edge-hardware projection, the reference the measured CPU numbers are set beside."""
+
+INPUT_NAMES = ("windows", "priors")
+OUTPUT_NAME = "bias_px"
+
+
+def _check_opset(opset: int) -> int:
+    lo, hi = OPSET_RANGE
+    if isinstance(opset, bool) or not isinstance(opset, int) or not lo <= opset <= hi:
+        raise ValueError(f"opset = {opset!r}: must be an integer in [{lo}, {hi}]")
+    return opset
+
+
+def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = ONNX_OPSET,
+                metadata: dict[str, Any] | None = None) -> Path:
+    """Export ``model`` (a copy, in eval mode) to an ONNX file with a dynamic batch axis.
+
+    Parameters
+    ----------
+    model : AberrationConditionedNet
+        The network; it is copied, so its mode and device are left as they are.
+    path : str or Path
+        Output ``.onnx`` file, written atomically (temporary file + rename).
+    opset : int
+        ONNX opset in :data:`OPSET_RANGE` (default :data:`ONNX_OPSET`).
+    metadata : dict, optional
+        Extra entries for the file's metadata (values JSON-encoded unless they are strings), stored under
+        :data:`METADATA_PREFIX`.
+
+    Returns
+    -------
+    Path
+        ``path``. The graph's inputs and output are those of the module table; dropout is the identity.
+    """
+    import onnx
+    from onnx import TensorProto, helper
+
+    if not isinstance(model, AberrationConditionedNet):
+        raise ValueError(f"model: {type(model).__name__} is not an AberrationConditionedNet")
+    opset = _check_opset(opset)
+    path = Path(path)
+    net = copy.deepcopy(model).to("cpu").eval()
+    example = (torch.full((2, WINDOW_PX, WINDOW_PX), 10.0), torch.zeros(2, N_SEIDEL))
+    tmp = path.with_name(path.name + ".tmp")
+    with warnings.catch_warnings():
+        # The model's shape checks become trace constants: right for the fixed 32x32 window; the batch
+        # axis is declared dynamic and tested at several sizes. The exporter's deprecation notice is noise.
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", FutureWarning)
+        # Gradients stay enabled: under no_grad the transformer layer takes PyTorch's fused inference
+        # kernel, which has no ONNX form; the traced graph is the same computation in standard ops.
+        with torch.enable_grad():
+            torch.onnx.export(
+                net, example, str(tmp), dynamo=False, opset_version=opset,
+                input_names=list(INPUT_NAMES), output_names=[OUTPUT_NAME],
+                dynamic_axes={"windows": {0: "batch"}, "priors": {0: "batch"}, OUTPUT_NAME: {0: "batch"}},
+            )
+    proto = onnx.load(str(tmp))
+    if "priors" not in {i.name for i in proto.graph.input}:
+        # The exporter drops an input the graph never reads (net-notoken); restore it, unused.
+        proto.graph.input.append(helper.make_tensor_value_info("priors", TensorProto.FLOAT, ["batch", N_SEIDEL]))
+    docs = {"windows": "raw windows (B, 32, 32), photo-electrons, [sample, row, col]",
+            "priors": "Seidel prior (B, 5) rad [S1..S5]" + ("" if net.config.condition else "; unused (net-notoken)"),
+            OUTPUT_NAME: "CoG bias (dx, dy) px, x = column, y = row"}
+    for value in list(proto.graph.input) + list(proto.graph.output):
+        value.doc_string = docs[value.name]
+    entries = {"net_config": net.config.to_dict(), "normalisation": net.normalisation.to_dict(),
+               "condition": net.config.condition, "torch": torch.__version__, "opset": opset,
+               **(metadata or {})}
+    helper.set_model_props(proto, {METADATA_PREFIX + key: value if isinstance(value, str) else json.dumps(value)
+                                   for key, value in entries.items()})
+    proto.doc_string = "doublespot aberration-conditioned network: windows + priors -> CoG bias (px)"
+    onnx.checker.check_model(proto, full_check=True)
+    onnx.save(proto, str(tmp))
+    os.replace(tmp, path)
+    return path
+
+
+def export_checkpoint(checkpoint: str | Path, path: str | Path, opset: int = ONNX_OPSET) -> Path:
+    """Export the network of a ``doublespot train`` checkpoint; the metadata adds its ``manifest_hash``,
+    ``epoch`` and ``checkpoint`` (file name)."""
+    state = load_checkpoint(checkpoint)
+    meta = {"manifest_hash": str(state.get("manifest_hash", "")), "epoch": state.get("epoch"),
+            "checkpoint": Path(checkpoint).name}
+    return export_onnx(model_from_checkpoint(state), path, opset=opset, metadata=meta)
+
+
+def _check_inputs(windows: Any, priors: Any) -> tuple[np.ndarray, np.ndarray]:
+    windows = np.asarray(windows)
+    priors = np.asarray(priors, dtype=np.float64)
+    if windows.ndim != 3 or windows.shape[1:] != (WINDOW_PX, WINDOW_PX):
+        raise ValueError(f"windows shape {windows.shape}: expected (B, {WINDOW_PX}, {WINDOW_PX})")
+    if priors.shape != (windows.shape[0], N_SEIDEL):
+        raise ValueError(f"priors shape {priors.shape}: expected ({windows.shape[0]}, {N_SEIDEL})")
+    return windows, priors
+
+
+def _session(path: str | Path, threads: int):
+    import onnxruntime as ort
+
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 0:
+        raise ValueError(f"threads = {threads!r}: must be an integer >= 0 (0 = onnxruntime's default)")
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = threads
+    options.inter_op_num_threads = 1
+    options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
+    options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+    options.log_severity_level = 3  # errors only: the optimiser's info lines are not for users
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+class OnnxPredictor:
+    """onnxruntime (CPU) inference of an exported network, with the interface of
+    :class:`~estimator.net.predict.NetPredictor`.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file written by :func:`export_onnx`.
+    threads : int
+        onnxruntime intra-op threads (default 1; 0 = onnxruntime's default, one per core); one inter-op
+        thread, sequential execution.
+    batch_size : int
+        Windows per ``run`` call, >= 1.
+
+    Notes
+    -----
+    Inputs are cast to float32 (the graph's precision); the bias is returned as float64 and
+    ``cog - bias`` is formed in float64, so frame coordinates keep full precision.
+    """
+
+    def __init__(self, path: str | Path, threads: int = 1, batch_size: int = 1024) -> None:
+        if isinstance(batch_size, bool) or not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size = {batch_size!r}: must be an integer >= 1")
+        path = Path(path)
+        if not path.is_file():
+            raise ValueError(f"path = {str(path)!r}: no such file")
+        self.path, self.threads, self.batch_size = path, threads, batch_size
+        self.session = _session(path, threads)
+        names = tuple(i.name for i in self.session.get_inputs())
+        if names != INPUT_NAMES:
+            raise ValueError(f"path = {str(path)!r}: graph inputs {names}, expected {INPUT_NAMES}")
+        meta = self.session.get_modelmeta().custom_metadata_map
+        self.metadata: dict[str, str] = {k[len(METADATA_PREFIX):]: v for k, v in meta.items()
+                                         if k.startswith(METADATA_PREFIX)}
+        self.condition = json.loads(self.metadata.get("condition", "true"))
+
+    def predict_bias(self, windows: np.ndarray, priors: np.ndarray) -> np.ndarray:
+        """Predicted CoG bias (dx, dy), float64 (B, 2) px, for windows (B, 32, 32) in photo-electrons
+        ([row, col]) and Seidel priors (B, 5) rad (unused by a ``net-notoken`` export)."""
+        windows, priors = _check_inputs(windows, priors)
+        out = np.empty((windows.shape[0], 2), dtype=np.float64)
+        for start in range(0, windows.shape[0], self.batch_size):
+            stop = start + self.batch_size
+            feeds = {"windows": np.ascontiguousarray(windows[start:stop], dtype=np.float32),
+                     "priors": np.ascontiguousarray(priors[start:stop], dtype=np.float32)}
+            out[start:stop] = self.session.run([OUTPUT_NAME], feeds)[0]
+        return out
+
+    def __call__(self, windows: np.ndarray, priors: np.ndarray, cog_xy: np.ndarray) -> np.ndarray:
+        """Corrected positions ``cog_xy - bias`` (B, 2) float64, (x, y) in the frame of ``cog_xy``."""
+        cog_xy = np.asarray(cog_xy, dtype=np.float64)
+        if cog_xy.shape != (np.shape(windows)[0], 2):
+            raise ValueError(f"cog_xy shape {cog_xy.shape}: expected ({np.shape(windows)[0]}, 2)")
+        return cog_xy - self.predict_bias(windows, priors)
+
+
+@torch.no_grad()
+def torch_bias(model: AberrationConditionedNet, windows: np.ndarray, priors: np.ndarray) -> np.ndarray:
+    """The PyTorch reference: ``model`` (a copy) in eval mode on the CPU, float32, returned as float64."""
+    windows, priors = _check_inputs(windows, priors)
+    net = copy.deepcopy(model).to("cpu").eval()
+    w = torch.as_tensor(windows, dtype=torch.float32)
+    s = torch.as_tensor(priors, dtype=torch.float32)
+    return net(w, s).to(torch.float64).numpy()
+
+
+def parity(model: AberrationConditionedNet, predictor: OnnxPredictor, windows: np.ndarray,
+           priors: np.ndarray) -> dict[str, float]:
+    """Compare onnxruntime with PyTorch eval mode on the same inputs.
+
+    Returns
+    -------
+    dict
+        ``max_abs_diff_px`` (max over windows and both components of |onnx - torch|), ``max_abs_bias_px``
+        (largest |bias| of the reference, the scale of the comparison), ``tolerance_px``
+        (:func:`parity_tolerance_px` of that scale), ``n`` windows, ``ok`` (difference <= tolerance).
+    """
+    reference = torch_bias(model, windows, priors)
+    diff = float(np.max(np.abs(predictor.predict_bias(windows, priors) - reference)))
+    scale = float(np.max(np.abs(reference)))
+    tolerance = parity_tolerance_px(scale)
+    return {"max_abs_diff_px": diff, "max_abs_bias_px": scale, "tolerance_px": tolerance,
+            "n": int(reference.shape[0]), "ok": diff <= tolerance}
+
+
+def parity_tolerance_px(max_abs_bias_px: float) -> float:
+    """The parity bound (px) for a comparison whose largest reference bias is ``max_abs_bias_px``."""
+    return PARITY_ATOL_PX + PARITY_RTOL * abs(float(max_abs_bias_px))
+
+
+def random_inputs(n: int, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` unstructured windows (Poisson counts of a per-window level 1..1e4 e-, float32) and priors
+    uniform in the data set's range +-4 pi rad (float64): inputs with no spot, for parity only."""
+    level = 10.0 ** rng.uniform(0.0, 4.0, size=(n, 1, 1))
+    windows = rng.poisson(level * rng.uniform(0.0, 1.0, size=(n, WINDOW_PX, WINDOW_PX))).astype(np.float32)
+    return windows, rng.uniform(-4 * np.pi, 4 * np.pi, size=(n, N_SEIDEL))
+
+
+def spot_inputs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` realistic windows and their Seidel vectors: the synthetic data set's physics
+    (:func:`simulator.dataset.generate.make_samples` with the default ``DatasetConfig``: ``SpotModel``
+    1.5 px per lambda f/D, w0/R 0.4, SNR 5-30 dB, Poisson shot and Gaussian read noise), samples 0..n-1 of
+    seed ``seed``. Windows float32 photo-electrons, Seidel float64 rad."""
+    from simulator.dataset.config import DatasetConfig
+    from simulator.dataset.generate import make_samples
+
+    if n < 1:
+        raise ValueError(f"n = {n}: must be >= 1")
+    samples = make_samples(DatasetConfig(n=max(n, 3), seed=seed), np.arange(n))
+    return samples["windows"], samples["seidel"]
+
+
+def _time_calls(call, budget_s: float, min_calls: int, warmup: int) -> list[float]:
+    for _ in range(warmup):
+        call()
+    times, start = [], time.perf_counter()
+    while len(times) < min_calls or time.perf_counter() - start < budget_s:
+        t0 = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - t0)
+    return times
+
+
+def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, batches: tuple[int, ...] = (1, 1024),
+                       threads: tuple[int, ...] = (1, 2), rng: np.random.Generator | None = None,
+                       budget_s: float = 3.0, min_calls: int = 3, warmup: int = 2) -> list[dict[str, Any]]:
+    """CPU throughput and latency of PyTorch eval mode and onnxruntime on the same network.
+
+    For each thread count and batch size, each backend's bare forward call (a ``torch.inference_mode``
+    call of the model on float32 tensors; ``InferenceSession.run`` on float32 arrays; no conversion or
+    float64 wrapping) is timed with ``time.perf_counter`` after ``warmup`` calls, repeated until
+    ``budget_s`` seconds and ``min_calls`` calls. The cost does not depend on the pixel values (the graph
+    has no data-dependent branch), so the inputs are :func:`random_inputs`.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator
+        Source of the inputs (required).
+
+    Returns
+    -------
+    list of dict
+        One record per (backend, threads, batch): ``calls``, ``median_s`` and ``min_s`` per call,
+        ``spots_per_s`` = batch / median, ``latency_ms`` = median per call in ms. torch's thread count is
+        restored afterwards.
+    """
+    if rng is None:
+        raise ValueError("rng: an explicit numpy.random.Generator is required")
+    for b in batches:
+        if b < 1:
+            raise ValueError(f"batches: {b} must be >= 1")
+    for t in threads:
+        if t < 1:
+            raise ValueError(f"threads: {t} must be >= 1")
+    net = copy.deepcopy(model).to("cpu").eval()
+    windows, priors = random_inputs(max(batches), rng)
+    saved = torch.get_num_threads()
+    records = []
+    try:
+        for t in threads:
+            torch.set_num_threads(t)
+            session = _session(onnx_path, t)
+            for b in batches:
+                w32, s32 = windows[:b], priors[:b].astype(np.float32)
+                wt, st = torch.from_numpy(w32), torch.from_numpy(s32)
+
+                def torch_call():
+                    with torch.inference_mode():
+                        net(wt, st)
+
+                def onnx_call():
+                    session.run([OUTPUT_NAME], {"windows": w32, "priors": s32})
+
+                for backend, call in (("pytorch", torch_call), ("onnxruntime", onnx_call)):
+                    times = _time_calls(call, budget_s, min_calls, warmup)
+                    median = statistics.median(times)
+                    records.append({"backend": backend, "threads": t, "batch": b, "calls": len(times),
+                                    "median_s": median, "min_s": min(times), "spots_per_s": b / median,
+                                    "latency_ms": 1e3 * median})
+    finally:
+        torch.set_num_threads(saved)
+    return records
+
+
+def _ms(value: float) -> str:
+    return f"{value:,.0f}" if value >= 100 else f"{value:.3g}"
+
+
+def throughput_markdown(report: dict[str, Any]) -> str:
+    """The Markdown page of a throughput report (the dict written by ``scripts/bench_onnx.py``)."""
+    m, paper = report["machine"], report["paper_edge_projection"]
+    lines = [
+        "# ONNX deployment: parity and CPU throughput", "",
+        f"Regenerate with `{report['command']}`. Model: {report['model']}; opset {report['opset']}; "
+        f"torch {report['versions']['torch']}, onnxruntime {report['versions']['onnxruntime']}, "
+        f"onnx {report['versions']['onnx']}.", "",
+        f"Machine: {m['cpu_model']}, {m['cores']} logical cores, **shared with other work**: load average "
+        f"{m['load_average_before']} (1, 5, 15 min) before and {m['load_average_after']} after. "
+        "Timings on a loaded machine are upper bounds of the idle ones.", "",
+        "## Parity (onnxruntime vs PyTorch eval mode, float32)", "",
+        "| inputs | windows | max abs difference (px) | max abs bias (px) | bound (px) |",
+        "| --- | --- | --- | --- | --- |",
+    ]
+    for name, p in report["parity"].items():
+        lines.append(f"| {name} | {p['n']} | {p['max_abs_diff_px']:.2e} | {p['max_abs_bias_px']:.3g} | "
+                     f"{p['tolerance_px']:.2e} |")
+    lines += ["", "## Throughput (bare forward call, CPU)", "",
+              "| backend | threads | batch | calls | latency per call (ms, median) | spots/s |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for r in report["throughput"]:
+        lines.append(f"| {r['backend']} | {r['threads']} | {r['batch']} | {r['calls']} | {_ms(r['latency_ms'])} | "
+                     f"{r['spots_per_s']:,.0f} |")
+    lo, hi = paper["single_spot_latency_ms"]
+    flo, fhi = paper["throughput_hz"]
+    lines += ["", "## Beside the paper's edge projection", "",
+              "| | single-spot latency (ms) | spots/s |", "| --- | --- | --- |",
+              f"| **paper, projected** ({paper['assumed_compute_tops']:g} TOPS edge processor, Section 5; not "
+              f"a measurement) | {lo:g} to {hi:g} | {flo:,.0f} to {fhi:,.0f} |"]
+    for r in report["throughput"]:
+        if r["batch"] == 1 or r["batch"] == max(x["batch"] for x in report["throughput"]):
+            label = "single spot" if r["batch"] == 1 else f"batch {r['batch']}"
+            lines.append(f"| ours, measured: {r['backend']}, {r['threads']} thread(s), {label} | "
+                         f"{_ms(r['latency_ms'] if r['batch'] == 1 else r['latency_ms'] / r['batch'])}"
+                         f"{'' if r['batch'] == 1 else ' (per spot)'} | {r['spots_per_s']:,.0f} |")
+    lines += ["", paper["note"] + ".", ""]
+    return "\n".join(lines)
+
+
+def benchmark_report(model: AberrationConditionedNet, model_label: str, onnx_path: str | Path, command: str,
+                     rng: np.random.Generator, batches: tuple[int, ...] = (1, 1024), threads: tuple[int, ...] = (1, 2),
+                     budget_s: float = 3.0, n_parity: int = 256, n_spots: int = 64) -> dict[str, Any]:
+    """Export ``model`` to ``onnx_path``, check parity on :func:`random_inputs` and :func:`spot_inputs`,
+    measure throughput (:func:`measure_throughput`) and return the report that
+    :func:`throughput_markdown` renders, with the machine (load average before and after) and versions."""
+    import onnx
+    import onnxruntime
+
+    from estimator.evaluate.timing import machine_info
+
+    machine = machine_info()
+    load_before = machine.pop("load_average")
+    export_onnx(model, onnx_path)
+    predictor = OnnxPredictor(onnx_path)
+    report_parity = {
+        "random windows": parity(model, predictor, *random_inputs(n_parity, rng)),
+        "data-set spot windows": parity(model, predictor, *spot_inputs(n_spots, seed=int(rng.integers(2**31)))),
+    }
+    records = measure_throughput(model, onnx_path, batches=batches, threads=threads, rng=rng, budget_s=budget_s)
+    machine["load_average_before"] = load_before
+    machine["load_average_after"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    return {
+        "command": command, "model": model_label, "opset": ONNX_OPSET,
+        "versions": {"torch": torch.__version__, "onnxruntime": onnxruntime.__version__, "onnx": onnx.__version__},
+        "machine": machine, "parity": report_parity,
+        "parity_bound": f"{PARITY_ATOL_PX:g} px + {PARITY_RTOL:g} x max|bias|",
+        "throughput": records, "timing": {"budget_s_per_case": budget_s, "clock": "time.perf_counter",
+                                          "statistic": "median seconds per call"},
+        "paper_edge_projection": PAPER_EDGE_PROJECTION,
+    }
