@@ -2,8 +2,8 @@
 
 Every estimator localizes spots in a batch of windows cut from a frame::
 
-    xy = est(windows, priors=None, origins=None)           # (B, 2) float64, frame pixels
-    result = est.estimate(windows, priors, origins)        # Estimate(xy, sigma_xy, flags)
+    xy = est(windows, priors=None, origins=None, azimuth_rad=None)   # (B, 2) float64, frame pixels
+    result = est.estimate(windows, priors, origins, azimuth_rad=None)  # Estimate(xy, sigma_xy, flags)
 
 Conventions
 -----------
@@ -12,6 +12,12 @@ Conventions
 - ``priors`` is ``(B, 5)`` Seidel coefficients in radians ``[S1 spherical, S2 coma, S3 astigmatism,
   S4 defocus, S5 tilt]`` or ``None``; estimators that make no use of them still validate them.
 - ``origins`` is ``(B, 2)``, the frame-pixel ``(x, y)`` of window pixel ``[0, 0]`` (default zeros).
+- ``azimuth_rad`` (keyword only) is ``(B,)`` (or a scalar for every spot), radians: the azimuth of the
+  priors' aberration frame, i.e. the angle from the window's +x axis to the direction ``t = 0`` of the
+  pupil phase (the field radius of the spot's field point, ``calibration_priors(...).azimuth_rad``).
+  ``None`` means 0: the priors are given in the window's own axes, as in the synthetic data set.
+  Estimators that evaluate the spot model (``mle``) rotate the model by it; those that take no priors
+  ignore it; one conditioned on five window-frame numbers converts with :func:`window_frame_seidel`.
 - Positions are ``(x, y)`` in frame pixels, x = column, y = row, pixel centres at integers. Estimators
   work in window coordinates and add the origin last, so a window at the corner of a 2048 x 2048 frame
   gives its local answer plus the origin, exact to the float64 rounding of that one addition (~1e-13 px).
@@ -41,7 +47,9 @@ __all__ = [
     "get",
     "names",
     "register",
+    "validate_azimuth",
     "validate_inputs",
+    "window_frame_seidel",
 ]
 
 PROVIDER_MODULES: tuple[str, ...] = (
@@ -176,6 +184,101 @@ def validate_inputs(
     return w, p, o
 
 
+def validate_azimuth(azimuth_rad: Any, n: int) -> np.ndarray:
+    """Check and convert the ``azimuth_rad`` argument of the estimator interface.
+
+    Parameters
+    ----------
+    azimuth_rad : float or array_like or None
+        Azimuth of the priors' aberration frame in radians, a scalar (every spot) or ``(B,)``, finite;
+        ``None`` is 0 (the window's axes).
+    n : int
+        The batch size ``B``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(B,)`` float64 azimuths (zeros for ``None``).
+
+    Raises
+    ------
+    ValueError
+        Naming ``azimuth_rad``, for a shape other than ``()`` or ``(B,)`` or a non-finite entry.
+    """
+    if azimuth_rad is None:
+        return np.zeros(n)
+    try:
+        arr = np.asarray(azimuth_rad, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"azimuth_rad: {azimuth_rad!r} is not a real number or array of them ({err})") from None
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"azimuth_rad: shape {arr.shape} must be () or ({n},) (one azimuth in radians per spot)")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"azimuth_rad: entry {k} is {float(arr[k])!r}; every azimuth must be a finite angle in radians")
+    return np.array(arr)
+
+
+def window_frame_seidel(seidel: Any, azimuth_rad: Any, atol: float = 1e-9) -> np.ndarray:
+    """The five Seidel coefficients of rotated priors in the window's own axes (azimuth 0).
+
+    The pupil phase of the spot model is ``S1 rho^4 + S2 rho^3 cos(t - phi) + S3 rho^2 cos(2 (t - phi))
+    + S4 rho^2 + S5 rho cos(t - phi)`` for priors at azimuth ``phi``. Five coefficients in the window's
+    axes (``phi = 0``) express it exactly only where ``phi`` is a multiple of ``pi``: ``phi = 0 (mod 2 pi)``
+    gives ``(S1, S2, S3, S4, S5)`` and ``phi = pi (mod 2 pi)`` gives ``(S1, -S2, S3, S4, -S5)``
+    (``cos(2 (t - pi)) = cos(2 t)``). Any other azimuth needs the sine components of coma, astigmatism
+    and tilt, which a five-number condition vector does not have.
+
+    Parameters
+    ----------
+    seidel : array_like
+        ``(B, 5)`` finite Seidel coefficients in radians, in the frame at ``azimuth_rad``.
+    azimuth_rad : float or array_like or None
+        Scalar or ``(B,)`` radians (``None`` is 0).
+    atol : float
+        How far, in radians, an azimuth may lie from the nearest multiple of ``pi`` (>= 0). Snapping an
+        azimuth ``k pi + d`` to ``k pi`` changes the phase at the pupil edge by at most ``|S2 d|`` (coma),
+        ``|2 S3 d|`` (astigmatism) and ``|S5 d|`` (tilt), to first order in ``d``: a relative error of
+        ``|d|`` (``2 |d|`` for astigmatism) per coefficient. A caller whose calibration is good to 1 %
+        may pass an ``atol`` of a few ``1e-3`` rad and stay within its calibration error.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(B, 5)`` float64 window-frame coefficients.
+
+    Raises
+    ------
+    ValueError
+        Naming ``azimuth_rad`` (with the first offending entry and ``atol``) where an azimuth is farther
+        than ``atol`` from every multiple of ``pi``; naming ``seidel`` or ``atol`` for bad values.
+    """
+    s = np.asarray(seidel, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] != N_SEIDEL:
+        raise ValueError(f"seidel: shape {s.shape} must be (B, 5) (S1..S5 in radians)")
+    if not np.all(np.isfinite(s)):
+        raise ValueError("seidel: every coefficient must be finite")
+    if not (isinstance(atol, (int, float)) and np.isfinite(atol) and atol >= 0):
+        raise ValueError(f"atol: {atol!r} must be a finite number >= 0 (radians)")
+    phi = validate_azimuth(azimuth_rad, s.shape[0])
+    half_turns = np.round(phi / np.pi)
+    off = np.abs(phi - half_turns * np.pi)
+    if np.any(off > atol):
+        k = int(np.argmax(off > atol))
+        raise ValueError(
+            f"azimuth_rad: entry {k} is {float(phi[k])!r} rad, {off[k]:.3g} rad from the nearest multiple of pi "
+            f"(atol {atol:g}); five window-frame coefficients are exact only at azimuth 0 or pi (mod 2 pi)"
+        )
+    sign = np.where(half_turns % 2 == 0, 1.0, -1.0)
+    out = s.copy()
+    out[:, 1] *= sign
+    out[:, 4] *= sign
+    return out
+
+
 def window_centre(shape: tuple[int, ...]) -> np.ndarray:
     """Window-pixel ``(x, y)`` of the centre of a window of shape ``(..., H, W)``: ``((W-1)/2, (H-1)/2)``."""
     return np.array([(shape[-1] - 1) / 2.0, (shape[-2] - 1) / 2.0])
@@ -186,16 +289,20 @@ class Estimator(abc.ABC):
 
     Subclasses implement :meth:`_estimate_local`, which sees validated float64 windows and returns
     window-pixel positions; this class validates inputs, guards against non-finite output, flags
-    positions outside the window and adds the window origins.
+    positions outside the window and adds the window origins. An estimator that uses the azimuth of the
+    priors' aberration frame overrides :meth:`_estimate_local_at_azimuth` instead (its default ignores
+    the azimuth and calls :meth:`_estimate_local`, right for every estimator that takes no priors).
     """
 
     name: ClassVar[str] = ""
 
-    def __call__(self, windows: Any, priors: Any = None, origins: Any = None) -> np.ndarray:
+    def __call__(self, windows: Any, priors: Any = None, origins: Any = None, *,
+                 azimuth_rad: Any = None) -> np.ndarray:
         """Positions ``(B, 2)`` float64 ``(x, y)`` in frame pixels; see :meth:`estimate`."""
-        return self.estimate(windows, priors, origins).xy
+        return self.estimate(windows, priors, origins, azimuth_rad=azimuth_rad).xy
 
-    def estimate(self, windows: Any, priors: Any = None, origins: Any = None) -> Estimate:
+    def estimate(self, windows: Any, priors: Any = None, origins: Any = None, *,
+                 azimuth_rad: Any = None) -> Estimate:
         """Localize every spot of a batch.
 
         Parameters
@@ -206,6 +313,9 @@ class Estimator(abc.ABC):
             ``(B, 5)`` Seidel coefficients in radians; must be finite when given.
         origins : array_like or None
             ``(B, 2)`` frame-pixel ``(x, y)`` of window pixel ``[0, 0]``; default zeros.
+        azimuth_rad : float or array_like or None
+            Keyword only. Scalar or ``(B,)`` finite radians, the azimuth of the priors' aberration frame
+            relative to the window's +x axis (module notes); ``None`` is 0.
 
         Returns
         -------
@@ -213,9 +323,10 @@ class Estimator(abc.ABC):
             Frame-pixel positions, optional uncertainties and per-spot :class:`Flag` bits.
         """
         w, p, o = validate_inputs(windows, priors, origins)
+        phi = validate_azimuth(azimuth_rad, w.shape[0])
         if w.shape[0] == 0:
             return Estimate(np.zeros((0, 2)), None, np.zeros(0, dtype=np.uint8))
-        local = self._estimate_local(w, p)
+        local = self._estimate_local_at_azimuth(w, p, phi)
         xy = np.array(local.xy, dtype=np.float64, copy=True)
         flags = np.array(local.flags, dtype=np.uint8, copy=True)
         sigma = None if local.sigma_xy is None else np.array(local.sigma_xy, dtype=np.float64, copy=True)
@@ -229,6 +340,14 @@ class Estimator(abc.ABC):
         outside = (xy[:, 0] < -0.5) | (xy[:, 0] > wd - 0.5) | (xy[:, 1] < -0.5) | (xy[:, 1] > h - 0.5)
         flags[outside] |= np.uint8(Flag.OUTSIDE_WINDOW)
         return Estimate(xy + o, sigma, flags)
+
+    def _estimate_local_at_azimuth(self, windows: np.ndarray, priors: np.ndarray | None,
+                                   azimuth_rad: np.ndarray) -> Estimate:
+        """Window-pixel estimate with the priors' azimuth ``(B,)`` float64 radians (zeros when not given).
+
+        The default ignores the azimuth: right for estimators that take no priors.
+        """
+        return self._estimate_local(windows, priors)
 
     @abc.abstractmethod
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:

@@ -41,7 +41,7 @@ from typing import Any
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, Flag, register, validate_inputs
+from estimator.base import Estimate, Estimator, Flag, register, validate_azimuth, validate_inputs
 from estimator.bound import covariance_from_fisher
 
 __all__ = ["MaximumLikelihood", "MLEFit", "border_background"]
@@ -117,8 +117,10 @@ class MaximumLikelihood(Estimator):
     """Maximum-likelihood fit of ``(x, y, flux, background)`` through the spot model (module notes).
 
     Rule: maximise the shifted-Poisson log-likelihood of the window under the forward model at the prior
-    Seidel vector (zero where ``priors`` is ``None``), given in the window's frame (azimuth 0: ``t = 0``
-    along the window's +x axis, as in the data set). The optics and the noise must be those that made
+    Seidel vector (zero where ``priors`` is ``None``) in the aberration frame at ``azimuth_rad`` (the
+    interface's keyword, passed on to the spot model; ``None`` is azimuth 0: ``t = 0`` along the window's
+    +x axis, as in the data set). Priors of a field-dependent calibration must come with their azimuth,
+    or the model renders coma and astigmatism along the wrong direction. The optics and the noise must be those that made
     the windows: for the synthetic data set, its manifest ``config`` (:meth:`from_dataset_config`).
 
     Parameters
@@ -214,26 +216,32 @@ class MaximumLikelihood(Estimator):
 
     # ------------------------------------------------------------------------------------------
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
-        fit = self.fit(windows, priors)
+        return self._estimate_local_at_azimuth(windows, priors, np.zeros(windows.shape[0]))
+
+    def _estimate_local_at_azimuth(self, windows: np.ndarray, priors: np.ndarray | None,
+                                   azimuth_rad: np.ndarray) -> Estimate:
+        fit = self.fit(windows, priors, azimuth_rad=azimuth_rad)
         sigma = np.sqrt(np.stack([fit.covariance[:, 0, 0], fit.covariance[:, 1, 1]], axis=1))
         return Estimate(fit.theta[:, :2], sigma, fit.flags)
 
-    def fit(self, windows: Any, priors: Any = None) -> MLEFit:
-        """Fit ``(B, H, W)`` windows (ADU, any real dtype) with priors ``(B, 5)`` rad or ``None``.
+    def fit(self, windows: Any, priors: Any = None, azimuth_rad: Any = None) -> MLEFit:
+        """Fit ``(B, H, W)`` windows (ADU, any real dtype) with priors ``(B, 5)`` rad or ``None`` in the
+        aberration frame at ``azimuth_rad`` (scalar or ``(B,)`` rad, ``None`` is 0).
 
         Inputs are checked as by :meth:`estimate`; the parameters are in window pixels (no origins).
         """
         windows, priors, _ = validate_inputs(windows, priors)
+        phi = validate_azimuth(azimuth_rad, windows.shape[0])
         b, h, w = windows.shape
         if h != self.window or w != self.window:
             raise ValueError(f"windows: size {h} x {w} does not match the model window {self.window} "
                              f"(construct the estimator with window={h})")
         data = windows * self.gain_e_per_adu
         seidel = np.zeros((b, 5)) if priors is None else np.asarray(priors, dtype=np.float64)
-        self._check_priors(seidel, w, h)
+        self._check_priors(seidel, w, h, phi)
         s2 = self.read_noise_e ** 2
         counts = np.maximum(data + s2, 0.0)
-        theta0, intensity, loglik = self._start(data, counts, seidel)
+        theta0, intensity, loglik = self._start(data, counts, seidel, phi)
         theta = theta0.copy()
         flags = np.zeros(b, dtype=np.uint8)
         iterations = np.zeros(b, dtype=np.int64)
@@ -248,7 +256,8 @@ class MaximumLikelihood(Estimator):
                 break
             jac_idx = active[need_jac[active]]
             if jac_idx.size:
-                grad_xy[jac_idx] = self._model.jacobian(seidel[jac_idx], theta[jac_idx, :2], wrt=("x", "y"))
+                grad_xy[jac_idx] = self._model.jacobian(seidel[jac_idx], theta[jac_idx, :2], phi[jac_idx],
+                                                        wrt=("x", "y"))
                 need_jac[jac_idx] = False
             a = active
             deriv = self._derivatives(theta[a], intensity[a], grad_xy[a])
@@ -277,7 +286,7 @@ class MaximumLikelihood(Estimator):
             if ok.size == 0:
                 active = ok
                 continue
-            i_trial = self._model(seidel[ok], trial[:, :2])
+            i_trial = self._model(seidel[ok], trial[:, :2], phi[ok])
             l_trial = self._loglik(trial, i_trial, counts[ok], s2)
             accept = np.isfinite(l_trial) & (l_trial >= loglik[ok])
             acc = ok[accept]
@@ -298,11 +307,11 @@ class MaximumLikelihood(Estimator):
         # The bound at the solution: one more Jacobian where the last accepted point has none.
         stale = np.flatnonzero(need_jac & ~failed)
         if stale.size:
-            grad_xy[stale] = self._model.jacobian(seidel[stale], theta[stale, :2], wrt=("x", "y"))
+            grad_xy[stale] = self._model.jacobian(seidel[stale], theta[stale, :2], phi[stale], wrt=("x", "y"))
         if failed.any():
             f = np.flatnonzero(failed)
-            intensity[f] = self._model(seidel[f], theta[f, :2])
-            grad_xy[f] = self._model.jacobian(seidel[f], theta[f, :2], wrt=("x", "y"))
+            intensity[f] = self._model(seidel[f], theta[f, :2], phi[f])
+            grad_xy[f] = self._model.jacobian(seidel[f], theta[f, :2], phi[f], wrt=("x", "y"))
             loglik[f] = self._loglik(theta[f], intensity[f], counts[f], s2)
         deriv = self._derivatives(theta, intensity, grad_xy).reshape(b, 4, -1)
         v = self._variance(theta, intensity, s2).reshape(b, 1, -1)
@@ -312,20 +321,20 @@ class MaximumLikelihood(Estimator):
         flags[weak] |= np.uint8(Flag.NO_SIGNAL)
         return MLEFit(theta, cov, theta0, loglik, iterations, flags)
 
-    def _check_priors(self, seidel: np.ndarray, w: int, h: int) -> None:
+    def _check_priors(self, seidel: np.ndarray, w: int, h: int, azimuth_rad: np.ndarray) -> None:
         from simulator.optics import SamplingError
 
         centre = np.broadcast_to(np.array([(w - 1) / 2.0, (h - 1) / 2.0]), (seidel.shape[0], 2))
         try:
-            self._model.check_sampling(seidel, centre)
+            self._model.check_sampling(seidel, centre, azimuth_rad)
         except SamplingError as err:
             raise ValueError(f"priors: the spot model cannot represent these Seidel vectors: {err}") from err
 
     # ------------------------------------------------------------------------------------------
-    def _start(self, data: np.ndarray, counts: np.ndarray, seidel: np.ndarray):
+    def _start(self, data: np.ndarray, counts: np.ndarray, seidel: np.ndarray, azimuth_rad: np.ndarray):
         b, h, w = data.shape
         centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
-        template = self._model(seidel, np.broadcast_to(centre, (b, 2)))
+        template = self._model(seidel, np.broadcast_to(centre, (b, 2)), azimuth_rad)
         energy = template.sum(axis=(1, 2))
         bkg = border_background(data)
         excess = data - bkg[:, None, None]
@@ -339,7 +348,8 @@ class MaximumLikelihood(Estimator):
         flux = flux / np.maximum(energy, 1e-3)
         bkg = np.maximum(bkg, self._background_floor(self.read_noise_e ** 2))
         theta = np.concatenate([candidates, np.tile(np.stack([flux, bkg], axis=1), (2, 1))], axis=1)
-        intensity = self._model(np.concatenate([seidel, seidel]), candidates)
+        intensity = self._model(np.concatenate([seidel, seidel]), candidates,
+                                np.concatenate([azimuth_rad, azimuth_rad]))
         loglik = self._loglik(theta, intensity, np.concatenate([counts, counts]), self.read_noise_e ** 2)
         second = loglik[b:] > loglik[:b]
         pick = np.where(second, np.arange(b, 2 * b), np.arange(b))

@@ -1,0 +1,194 @@
+"""Spacing invariance end to end on the rendered wedge bench (paper Section 4).
+
+Per frame of a campaign folder (``doublespot render``): :func:`simulator.io.read_frame` ->
+:func:`simulator.detection.frame_to_electrons` -> :func:`simulator.detection.detect_spots` (the scene's
+parameters, in e-) -> the front and rear windows -> priors -> every estimator -> the spacing, compared with
+the truth of the frame's EXR header (the paraxial points of its ``front`` and ``rear`` spots).
+
+Priors:
+
+- ``"perturbed 1%"`` (default): :func:`simulator.detection.calibration_priors` at the *detected*
+  positions with ``relative_error`` (1 %, an interferometric calibration's accuracy), drawn from an
+  explicit generator, and the field azimuth there;
+- ``"exact"``: the Seidel vector and azimuth of each spot from the truth header, labelled so.
+
+Frames without a detected front-rear pair (a merged or missing spot) are counted in ``n_missed`` and left
+out. The bound of each frame is the CRLB of both spots at their truth (Seidel vector, azimuth, power in
+e-) with the scene's background and an effective Gaussian noise ``sqrt(sigma_r^2 + g^2 / 12)`` e- rms
+(read noise plus the quantisation of an ADC of gain ``g`` e- per ADU), the same noise the MLE assumes.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from estimator.spacing.roster import Optics, Roster, build_roster
+from estimator.spacing.sequence import SequenceResult, evaluate_sequence
+
+__all__ = ["BenchFrames", "bench_optics", "collect_frames", "find_scene", "priors_label", "render_sequence",
+           "run_bench"]
+
+
+def priors_label(relative_error: float, exact: bool) -> str:
+    """``"exact"`` or ``"perturbed <error>%"``, the label every report carries."""
+    return "exact" if exact else f"perturbed {100 * relative_error:g}%"
+
+
+def bench_optics(scene: Any) -> Optics:
+    """Spot-model sampling of ``scene`` and its effective per-pixel Gaussian noise in e- (module notes)."""
+    p, w0_over_r = scene.psf_sampling()
+    sigma_r = scene.noise.read.sigma_e if scene.noise is not None and scene.noise.read is not None else 0.0
+    adc = scene.detector.adc
+    quant = 0.0 if adc is None else adc.gain_e_per_adu ** 2 / 12.0
+    return Optics(pixels_per_lambda_f_over_d=float(p), w0_over_r=float(w0_over_r), window=int(scene.psf.window_px),
+                  stop=scene.stop is not None, read_noise_e=math.sqrt(sigma_r ** 2 + quant))
+
+
+def render_sequence(scene_path: str | Path, n_frames: int, out_dir: str | Path, overrides: Any = None,
+                    workers: int = 1, progress: bool = True) -> Path:
+    """Render (or resume) frames ``0 .. n_frames - 1`` of a scene into ``out_dir``; returns the folder."""
+    from simulator.campaign import run_campaign
+    from simulator.render import FrameRenderer
+    from simulator.scene import load_scene
+
+    scene = load_scene(scene_path, overrides)
+    renderer = FrameRenderer(scene)
+    run_campaign(renderer, n_frames, out_dir, workers=workers, scene_hash=scene.scene_hash, seed=renderer.seed,
+                 progress=progress, compression=renderer.compression)
+    return Path(out_dir)
+
+
+def find_scene(folder: str | Path, scene_path: str | Path | None = None, overrides: Any = None,
+               scenes_dir: str | Path = "scenes") -> Any:
+    """The scene of a campaign folder: ``scene_path`` or ``scenes_dir/<scene_name>.toml`` of its frames.
+
+    Raises
+    ------
+    ValueError
+        Naming the folder when it holds no manifest, or when the scene's hash differs from the
+        campaign's (the frames were rendered from another version of the scene: pass ``--scene`` and
+        ``--set`` overrides that reproduce it).
+    """
+    import json
+
+    from simulator.io import read_frame
+    from simulator.scene import load_scene
+
+    folder = Path(folder)
+    manifest = folder / "manifest.json"
+    if not manifest.is_file():
+        raise ValueError(f"SCENE_OR_DIR: {str(folder)!r} has no manifest.json (not a campaign folder)")
+    record = json.loads(manifest.read_text())
+    if scene_path is None:
+        files = sorted(folder.glob("frame_*.exr"))
+        if not files:
+            raise ValueError(f"SCENE_OR_DIR: {str(folder)!r} holds no frame_*.exr")
+        _, truth = read_frame(files[0])
+        scene_path = Path(scenes_dir) / f"{truth['scene_name']}.toml"
+    scene = load_scene(scene_path, overrides)
+    if scene.scene_hash != record.get("scene_hash"):
+        raise ValueError(
+            f"SCENE_OR_DIR: the campaign {str(folder)!r} was rendered from scene hash {record.get('scene_hash')}, "
+            f"but {str(scene_path)!r} (with the overrides given) hashes to {scene.scene_hash}; pass --scene and "
+            f"--set overrides that reproduce the campaign's scene"
+        )
+    return scene
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchFrames:
+    """Windows, priors and truth of the frames of a campaign with a detected pair (``2F`` windows)."""
+
+    windows: np.ndarray
+    origins: np.ndarray
+    priors: np.ndarray
+    azimuth_rad: np.ndarray
+    truth: np.ndarray
+    truth_seidel: np.ndarray
+    truth_azimuth_rad: np.ndarray
+    power_e: np.ndarray
+    frame_index: np.ndarray
+    n_missed: int
+    scene_name: str
+
+
+def collect_frames(folder: str | Path, scene: Any, rng: np.random.Generator, relative_error: float = 0.01,
+                   exact_priors: bool = False, max_frames: int | None = None) -> BenchFrames:
+    """Detect, cut and attach priors for the frames of ``folder`` (sorted by index; the first
+    ``max_frames`` only when given)."""
+    from simulator.detection import calibration_priors, detect_spots, frame_to_electrons, params_from_scene
+    from simulator.io import read_frame
+
+    if not isinstance(rng, np.random.Generator):
+        raise ValueError(f"rng: {rng!r} must be a numpy.random.Generator")
+    if not (math.isfinite(relative_error) and 0 <= relative_error <= 1):
+        raise ValueError(f"relative_error: {relative_error!r} must be in [0, 1]")
+    files = sorted(Path(folder).glob("frame_*.exr"))
+    if max_frames is not None:
+        files = files[:max_frames]
+    if not files:
+        raise ValueError(f"SCENE_OR_DIR: {str(folder)!r} holds no frame_*.exr")
+    params = params_from_scene(scene, "e")
+    keys = ("windows", "origins", "priors", "azimuth", "truth", "truth_seidel", "truth_azimuth", "power", "index")
+    acc: dict[str, list] = {k: [] for k in keys}
+    missed = 0
+    name = scene.scene.name
+    for path in files:
+        adu, truth = read_frame(path)
+        image = frame_to_electrons(adu, scene)
+        detection = detect_spots(image, params, unit="e")
+        if not detection.has_pair:
+            missed += 1
+            continue
+        pair = (detection.spot("front"), detection.spot("rear"))
+        windows, origins = detection.windows(image, pair)
+        by_path = {s["path"]: s for s in truth["spots"]}
+        true_spots = [by_path["front"], by_path["rear"]]
+        t_seidel = np.array([s["seidel_rad"] for s in true_spots], dtype=np.float64)
+        t_azimuth = np.array([s["seidel_azimuth_rad"] for s in true_spots], dtype=np.float64)
+        if exact_priors:
+            seidel, azimuth = t_seidel, t_azimuth
+        else:
+            cal = calibration_priors(scene, [[s.x_px, s.y_px] for s in pair], rng, relative_error,
+                                     paths=["front", "rear"])
+            seidel, azimuth = cal.seidel, cal.azimuth_rad
+        for key, value in (("windows", windows), ("origins", origins), ("priors", seidel), ("azimuth", azimuth),
+                           ("truth_seidel", t_seidel), ("truth_azimuth", t_azimuth)):
+            acc[key].append(np.asarray(value, dtype=np.float64))
+        acc["truth"].append(np.array([s["position_px"] for s in true_spots], dtype=np.float64))
+        acc["power"].append(np.array([s["power"] for s in true_spots], dtype=np.float64))
+        acc["index"].append(int(truth["frame_index"]))
+    if not acc["truth"]:
+        raise ValueError(f"SCENE_OR_DIR: no frame of {str(folder)!r} has a detected front-rear pair")
+    cat = {k: np.concatenate(acc[k]) for k in keys if k not in ("truth", "index")}
+    return BenchFrames(cat["windows"], cat["origins"], cat["priors"], cat["azimuth"], np.stack(acc["truth"]),
+                       cat["truth_seidel"], cat["truth_azimuth"], cat["power"], np.array(acc["index"]), missed, name)
+
+
+def _bound_covariance(frames: BenchFrames, scene: Any, optics: Optics) -> np.ndarray:
+    from estimator.bound import crlb
+    from simulator.optics import SpotModel
+
+    model = SpotModel(optics.pixels_per_lambda_f_over_d, optics.w0_over_r, window=optics.window, stop=optics.stop)
+    local = frames.truth.reshape(-1, 2) - frames.origins
+    background = scene.background.level_e if scene.background is not None else 0.0
+    bound = crlb(frames.truth_seidel, local, frames.power_e, background, optics.read_noise_e, model=model,
+                 azimuth_rad=frames.truth_azimuth_rad)
+    return bound.covariance[:, :2, :2]
+
+
+def run_bench(folder: str | Path, scene: Any, rng: np.random.Generator, relative_error: float = 0.01,
+              exact_priors: bool = False, max_frames: int | None = None,
+              roster: Roster | None = None) -> tuple[SequenceResult, BenchFrames]:
+    """Every estimator on the frames of a campaign folder (module notes)."""
+    frames = collect_frames(folder, scene, rng, relative_error, exact_priors, max_frames)
+    optics = bench_optics(scene)
+    roster = roster or build_roster(optics)
+    result = evaluate_sequence(frames.scene_name, roster, frames.windows, frames.priors, frames.azimuth_rad,
+                               frames.origins, frames.truth, priors_label(relative_error, exact_priors),
+                               bound_cov=_bound_covariance(frames, scene, optics))
+    return result, frames

@@ -1,0 +1,112 @@
+"""Every available estimator, built for one optics and noise, and how each gets its priors.
+
+An estimator whose class overrides :meth:`estimator.Estimator._estimate_local_at_azimuth` (the MLE, and any
+other that renders or converts rotated priors itself) receives the priors in their field frame together
+with ``azimuth_rad``. Every other estimator receives the five window-frame coefficients of
+:func:`estimator.base.window_frame_seidel` and no azimuth: the classic estimators ignore them, and an
+estimator conditioned on five numbers (the network) then sees the window frame it was trained in. That
+conversion is exact at azimuth 0 or pi; a bench frame's pointing jitter moves the azimuth a few 1e-3 rad
+away from pi, which the tolerance :data:`WINDOW_FRAME_ATOL_RAD` admits (a relative coefficient error of
+at most that angle, twice it for astigmatism: below the 1 % calibration error; each run records the
+largest offset it snapped).
+
+An estimator that cannot be built (a learned one without its checkpoint: ``FileNotFoundError``) is
+skipped with the reason; any other construction error is raised.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+import estimator
+from estimator.base import Estimator, validate_azimuth, window_frame_seidel
+
+__all__ = ["Optics", "Roster", "WINDOW_FRAME_ATOL_RAD", "build_roster", "estimate_pairs", "takes_azimuth"]
+
+WINDOW_FRAME_ATOL_RAD = 0.02
+"""Largest distance from a multiple of pi at which rotated priors are snapped to the window frame, rad."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Optics:
+    """Optics and noise the windows were made with (what the model-based estimators must assume).
+
+    Attributes
+    ----------
+    pixels_per_lambda_f_over_d, w0_over_r, window, stop
+        Spot-model sampling (:class:`simulator.optics.SpotModel`).
+    read_noise_e : float
+        Effective Gaussian noise per pixel, e- rms (read noise, plus ADC quantisation where the frame
+        was digitised: ``sqrt(sigma_r^2 + g^2 / 12)``).
+    """
+
+    pixels_per_lambda_f_over_d: float = 1.5
+    w0_over_r: float = 0.4
+    window: int = 32
+    stop: bool = False
+    read_noise_e: float = 3.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Roster:
+    """The estimators built (name -> instance, sorted by name) and those skipped (name -> reason)."""
+
+    estimators: dict[str, Estimator]
+    skipped: dict[str, str]
+
+
+def build_roster(optics: Optics, only: list[str] | None = None) -> Roster:
+    """Build every registered estimator (or those in ``only``) for ``optics``.
+
+    The MLE gets the optics and read noise; every other estimator its defaults. A name in ``only`` that
+    is not registered raises ``ValueError`` naming it and listing the known ones.
+    """
+    known = estimator.names()
+    wanted = known if only is None else list(only)
+    unknown = [n for n in wanted if n not in known]
+    if unknown:
+        raise ValueError(f"estimators: unknown {unknown}; known: {', '.join(known)}")
+    built: dict[str, Estimator] = {}
+    skipped: dict[str, str] = {}
+    for name in sorted(wanted):
+        options: dict[str, Any] = {}
+        if name == "mle":
+            options = dict(pixels_per_lambda_f_over_d=optics.pixels_per_lambda_f_over_d,
+                           w0_over_r=optics.w0_over_r, window=optics.window, stop=optics.stop,
+                           read_noise_e=optics.read_noise_e)
+        try:
+            built[name] = estimator.get(name, **options)
+        except FileNotFoundError as err:
+            skipped[name] = f"not available: {err}"
+    return Roster(built, skipped)
+
+
+def takes_azimuth(est: Estimator) -> bool:
+    """Whether ``est`` handles the priors' azimuth itself (overrides ``_estimate_local_at_azimuth``)."""
+    return type(est)._estimate_local_at_azimuth is not Estimator._estimate_local_at_azimuth
+
+
+def estimate_pairs(est: Estimator, windows: np.ndarray, priors: np.ndarray, origins: np.ndarray,
+                   azimuth_rad: Any) -> tuple[np.ndarray, np.ndarray, float]:
+    """Frame positions of ``(B, H, W)`` windows with field-frame priors ``(B, 5)`` at ``azimuth_rad``.
+
+    Returns
+    -------
+    xy : numpy.ndarray
+        ``(B, 2)`` float64 frame ``(x, y)`` px.
+    flags : numpy.ndarray
+        ``(B,)`` uint8 :class:`estimator.Flag` bits.
+    snapped_rad : float
+        Largest azimuth offset from a multiple of pi snapped by the window-frame conversion (0 where the
+        estimator took the azimuth itself).
+    """
+    phi = validate_azimuth(azimuth_rad, np.asarray(windows).shape[0])
+    if takes_azimuth(est):
+        result = est.estimate(windows, priors, origins, azimuth_rad=phi)
+        return result.xy, result.flags, 0.0
+    framed = window_frame_seidel(priors, phi, atol=WINDOW_FRAME_ATOL_RAD)
+    snapped = float(np.max(np.abs(phi - np.round(phi / np.pi) * np.pi))) if phi.size else 0.0
+    result = est.estimate(windows, framed, origins)
+    return result.xy, result.flags, snapped

@@ -1,0 +1,169 @@
+"""Spacing invariance: the statistics against hand computation, the simulated double-spot test's exactness
+with the MLE, the bench path on a small rendered campaign (JSON keys, prior labels, skipped estimators)."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import estimator
+from estimator.spacing.bench import find_scene, priors_label, run_bench
+from estimator.spacing.metrics import along_axis, pair_spacing, spacing_bound, spacing_stats
+from estimator.spacing.roster import Optics, build_roster, takes_azimuth
+from estimator.spacing.simulated import SimulatedConfig, make_sequence, run_simulated
+from simulator.cli import main
+
+SCENE = Path(__file__).resolve().parents[2] / "scenes" / "wedge-49px.toml"
+
+
+def net_buildable() -> bool:
+    """Whether ``net`` is registered and its checkpoint present (then there is nothing to skip)."""
+    if "net" not in estimator.names():
+        pytest.skip("estimator 'net' is not registered")
+    try:
+        estimator.get("net")
+    except FileNotFoundError:
+        return False
+    return True
+
+
+def test_sd_and_rmse_match_hand_computation():
+    measured = np.array([49.1, 48.9, 49.3, 49.0])
+    true = np.array([49.0, 49.0, 49.1, 49.0])
+    s = spacing_stats(measured, true)
+    err = [0.1, -0.1, 0.2, 0.0]
+    mean = (49.1 + 48.9 + 49.3 + 49.0) / 4
+    assert s.rmse_px == pytest.approx(math.sqrt(sum(e * e for e in err) / 4), abs=1e-12)
+    assert s.sd_px == pytest.approx(math.sqrt(sum((m - mean) ** 2 for m in measured) / 3), abs=1e-12)
+    assert s.bias_px == pytest.approx(0.05, abs=1e-12)
+    assert s.error_sd_px == pytest.approx(math.sqrt(sum((e - 0.05) ** 2 for e in err) / 3), abs=1e-12)
+    assert s.n_frames == 4 and s.max_abs_error_px == pytest.approx(0.2, abs=1e-12)
+
+
+def test_spacing_along_the_true_axis_and_as_distance():
+    truth = np.array([[[0.0, 0.0], [3.0, 4.0]]])
+    u = along_axis(truth)
+    np.testing.assert_allclose(u, [[0.6, 0.8]], rtol=0, atol=1e-15)
+    measured = np.array([[[0.0, 0.0], [3.0 + 0.6, 4.0 + 0.8 - 0.0]]])
+    along, distance = pair_spacing(measured, u)
+    np.testing.assert_allclose([along[0], distance[0]], [6.0, 6.0], rtol=0, atol=1e-12)
+    # A perpendicular error changes the distance only at second order and the along-axis spacing not at all.
+    along, distance = pair_spacing(np.array([[[0.0, 0.0], [3.0 - 0.08, 4.0 + 0.06]]]), u)
+    assert along[0] == pytest.approx(5.0, abs=1e-12)
+    assert distance[0] == pytest.approx(math.hypot(2.92, 4.06), abs=1e-12)
+
+
+def test_spacing_bound_adds_both_spots_variances_along_the_axis():
+    cf = np.array([[[0.01 ** 2, 0.0], [0.0, 0.5 ** 2]]] * 2)
+    cr = np.array([[[0.02 ** 2, 0.0], [0.0, 0.5 ** 2]]] * 2)
+    sigma, rms = spacing_bound(cf, cr, np.array([1.0, 0.0]))
+    np.testing.assert_allclose(sigma, math.sqrt(0.01 ** 2 + 0.02 ** 2), rtol=1e-14)
+    assert rms == pytest.approx(math.sqrt(0.01 ** 2 + 0.02 ** 2), rel=1e-14)
+
+
+def test_bad_inputs_are_rejected_naming_them():
+    with pytest.raises(ValueError, match="measured"):
+        spacing_stats([1.0, 2.0], [1.0])
+    with pytest.raises(ValueError, match="measured: 1 frames"):
+        spacing_stats([1.0], [1.0])
+    with pytest.raises(ValueError, match="displacement_px"):
+        SimulatedConfig(displacement_px=20.0)
+    with pytest.raises(ValueError, match="displacement: 'sine'"):
+        SimulatedConfig(displacement="sine")
+    with pytest.raises(ValueError, match="truth_pairs"):
+        along_axis(np.zeros((1, 2, 2)))
+
+
+def test_simulated_pair_moves_together_at_the_configured_spacing():
+    """Both spots share the displacement; the true spacing is exactly spacing_px along +x in every frame;
+    each window holds its spot within half a pixel of its centre."""
+    config = SimulatedConfig(n_frames=5, noise=False, spacing_px=49.0, displacement_px=2.0)
+    seq = make_sequence(config, np.random.default_rng(3))
+    d = seq.truth[:, 1] - seq.truth[:, 0]
+    np.testing.assert_allclose(d, np.tile([49.0, 0.0], (5, 1)), rtol=0, atol=1e-12)  # float64 rounding
+    assert np.all(np.abs(seq.truth[:, 0] - [1000.0, 1000.0]) <= 2.0)
+    assert np.all(np.abs(seq.local - 15.5) <= 0.5)
+    np.testing.assert_allclose(seq.origins + seq.local, seq.truth.reshape(-1, 2), rtol=0, atol=1e-12)
+
+
+def test_noiseless_simulated_test_gives_the_exact_spacing_with_the_mle():
+    """Noiseless windows, exact priors, the MLE: spacing error below 1e-4 px in every frame (the float32
+    model's rounding is ~1e-6 px)."""
+    config = SimulatedConfig(n_frames=6, noise=False)
+    roster = build_roster(config.model_optics, ["mle", "cog"])
+    result, _ = run_simulated(config, np.random.default_rng(11), roster)
+    mle = result.runs["mle"]
+    assert np.max(np.abs(mle.along - result.true_along)) < 1e-4
+    assert mle.stats.rmse_px < 1e-4 and mle.distance_stats.rmse_px < 1e-4
+    assert result.runs["cog"].stats.rmse_px > 1e-3
+    assert result.priors == "exact" and result.bound_px is None
+
+
+def test_only_estimators_that_render_rotated_priors_take_the_azimuth():
+    roster = build_roster(Optics(), ["mle", "cog", "gfit"])
+    assert {n: takes_azimuth(e) for n, e in roster.estimators.items()} == {"cog": False, "gfit": False, "mle": True}
+
+
+def test_net_is_skipped_cleanly_without_its_checkpoint():
+    if net_buildable():
+        pytest.skip("a net checkpoint exists: nothing to skip")
+    roster = build_roster(Optics(), ["net", "cog"])
+    assert list(roster.estimators) == ["cog"]
+    assert "net" in roster.skipped and "checkpoint" in roster.skipped["net"]
+
+
+def test_prior_labels():
+    assert priors_label(0.01, False) == "perturbed 1%"
+    assert priors_label(0.01, True) == "exact"
+    assert priors_label(0.05, False) == "perturbed 5%"
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    """A 3-frame campaign of the 49 px bench rendered by the render command."""
+    out = tmp_path_factory.mktemp("campaign") / "w49"
+    assert main(["render", str(SCENE), "--frames", "3", "--out", str(out), "--quiet"]) == 0
+    return out
+
+
+def test_spacing_command_on_a_campaign_writes_the_report(campaign, tmp_path):
+    out = tmp_path / "bench"
+    assert main(["spacing", str(campaign), "--scene", str(SCENE), "--out", str(out), "--no-figures",
+                 "--estimators", "cog,mle,net"]) == 0
+    report = json.loads((out / "spacing.json").read_text())
+    assert {"command", "machine", "paper_reference", "bench", "simulated", "seed"} <= set(report)
+    assert "not measured here" in report["paper_reference"]["note"]
+    seq = report["bench"]["wedge-49px"]
+    assert seq["n_frames"] == 3 and seq["priors"] == "perturbed 1%" and seq["n_missed"] == 0
+    for name in ("cog", "mle"):
+        entry = seq["estimators"][name]
+        assert {"sd_px", "rmse_px", "n_frames", "priors", "bound_px"} <= set(entry)
+        assert entry["priors"] == "perturbed 1%" and entry["n_frames"] == 3
+        assert entry["bound_px"] > 0
+    assert seq["estimators"]["mle"]["prior_frame"] == "field frame + azimuth_rad"
+    if not net_buildable():
+        assert "net" in seq["skipped"] and "net" not in seq["estimators"]
+
+
+def test_exact_priors_are_the_truth_and_perturbed_ones_are_about_one_percent_off(campaign):
+    scene = find_scene(campaign, SCENE)
+    roster = build_roster(Optics(), ["cog"])
+    exact, f_exact = run_bench(campaign, scene, np.random.default_rng(0), exact_priors=True, roster=roster)
+    pert, f_pert = run_bench(campaign, scene, np.random.default_rng(0), relative_error=0.01, roster=roster)
+    assert exact.priors == "exact" and pert.priors == "perturbed 1%"
+    np.testing.assert_array_equal(f_exact.priors, f_exact.truth_seidel)
+    np.testing.assert_array_equal(f_exact.azimuth_rad, f_exact.truth_azimuth_rad)
+    rel = f_pert.priors / f_pert.truth_seidel - 1.0
+    assert 0.002 < np.sqrt(np.mean(rel ** 2)) < 0.03
+    # Spots on the field's x axis: the calibration's azimuth is pi up to the pointing jitter's few mrad.
+    assert np.all(np.abs(np.abs(f_pert.azimuth_rad) - math.pi) < 0.02)
+
+
+def test_a_campaign_of_another_scene_version_is_refused(campaign, tmp_path):
+    with pytest.raises(ValueError, match="SCENE_OR_DIR: the campaign"):
+        find_scene(campaign, SCENE, ["laser.signal_e=1e6"])
+    assert main(["spacing", str(campaign), "--scene", str(SCENE), "--set", "laser.signal_e=1e6",
+                 "--out", str(tmp_path), "--no-figures"]) == 2
