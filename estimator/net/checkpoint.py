@@ -54,3 +54,15 @@ def model_from_checkpoint(state: dict[str, Any]) -> AberrationConditionedNet:
     )
     model.load_state_dict(state["model"])
     return model
+
+
+RELEASE_DROPPED_KEYS = ("optimizer", "scheduler", "rng")
+
+
+def release_checkpoint(source: str | Path, destination: str | Path) -> dict[str, Any]:
+    """Write the inference part of a training checkpoint: everything but the optimizer, scheduler and RNG
+    states (which only a resumed training run needs). Returns the written state."""
+    state = load_checkpoint(source)
+    released = {k: v for k, v in state.items() if k not in RELEASE_DROPPED_KEYS}
+    save_checkpoint(released, destination)
+    return released

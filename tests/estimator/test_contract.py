@@ -25,6 +25,10 @@ NAMES = sorted(set(estimator.names()) | EXPECTED)
 #   up to 8.2e-3 px over a grid of offsets).
 NOISELESS_TOL_PX = {"cog": 1e-9, "atcog": 1e-9, "iwcog": 1e-8, "windowed": 2e-4, "gfit": 1e-6, "tcog": 0.015}
 DEFAULT_NOISELESS_TOL_PX = 0.05
+# The network runs in float32: torch's CPU kernels block a batch of one differently from a batch of
+# many, which changes the rounding of a bias of a few px by ~1e-7 px (float32 eps times the bias scale
+# and the accumulation depth); 1e-5 px bounds that with a margin. Everything else is float64: 1e-12.
+BATCH_TOL_PX = {"net": 1e-5, "net-notoken": 1e-5}
 
 
 def make(name: str) -> estimator.Estimator:
@@ -64,7 +68,7 @@ class TestEstimatorContract:
         many = est.estimate(windows, priors)
         for k in range(6):
             one = est.estimate(windows[k : k + 1], priors[k : k + 1])
-            np.testing.assert_allclose(one.xy[0], many.xy[k], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(one.xy[0], many.xy[k], rtol=0, atol=BATCH_TOL_PX.get(name, 1e-12))
             assert one.flags[0] == many.flags[k]
 
     def test_origin_translation_translates_answer(self, name, spots):

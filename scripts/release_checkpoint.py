@@ -1,0 +1,52 @@
+"""Copy a finished training run into the shipped checkpoint folder.
+
+    python scripts/release_checkpoint.py runs/net estimator/net/checkpoints/net.pt --command "doublespot train ..."
+
+writes the inference checkpoint (``best.pt`` without optimizer/scheduler/RNG states), the run's training
+log and curves beside it (``net.train_log.jsonl``, ``net.curves.png``) and ``net.json``: the command that
+trained it, the data set's manifest hash, the best epoch and its validation RMSE.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+
+from estimator.net.checkpoint import release_checkpoint
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("run", help="training run folder (best.pt, train_log.jsonl, curves.png)")
+    parser.add_argument("destination", help="checkpoint path to write, e.g. estimator/net/checkpoints/net.pt")
+    parser.add_argument("--command", required=True, help="the command line that trained the run")
+    parser.add_argument("--data-command", default="scripts/dataset_summary.sh data/ds50k",
+                        help="the command that made its data set")
+    args = parser.parse_args(argv)
+    run, dest = Path(args.run), Path(args.destination)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    state = release_checkpoint(run / "best.pt", dest)
+    stem = dest.with_suffix("")
+    for name, suffix in (("train_log.jsonl", ".train_log.jsonl"), ("curves.png", ".curves.png")):
+        if (run / name).exists():
+            shutil.copyfile(run / name, str(stem) + suffix)
+    info = {
+        "checkpoint": dest.name,
+        "train_command": args.command,
+        "data_command": args.data_command,
+        "manifest_hash": state["manifest_hash"],
+        "best_epoch": state["best_epoch"],
+        "best_val_rmse_px": state["best_val_rmse_px"],
+        "epochs_completed": state["epoch"] + 1,
+        "wall_s": state["wall_s"],
+        "torch_version": str(state["torch_version"]),
+        "net_config": state["net_config"],
+    }
+    Path(str(stem) + ".json").write_text(json.dumps(info, indent=2) + "\n")
+    print(json.dumps({k: info[k] for k in ("best_epoch", "best_val_rmse_px", "epochs_completed")}))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
