@@ -20,14 +20,13 @@ never mix in one folder.
 """
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from simulator.io.atomic import atomic_write_bytes
+from simulator.io.atomic import atomic_write_bytes, file_sha256
 
 __all__ = [
     "MANIFEST_NAME",
@@ -56,15 +55,6 @@ def frame_name(index: int) -> str:
     if isinstance(index, bool) or not isinstance(index, int) or not 0 <= index < MAX_FRAMES:
         raise ValueError(f"frame index={index!r} must be an int in [0, {MAX_FRAMES})")
     return _PATTERN.format(index=index)
-
-
-def file_sha256(path: str | os.PathLike) -> str:
-    """SHA-256 (hex) of the file at ``path``, read in 1 MiB chunks."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for chunk in iter(lambda: fh.read(1 << 20), b""):
-            digest.update(chunk)
-    return digest.hexdigest()
 
 
 @dataclass(frozen=True)

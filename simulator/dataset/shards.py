@@ -14,26 +14,11 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["write_shard", "load_split", "sha256_of", "write_json_atomic"]
+from ..io.atomic import atomic_write_bytes, file_sha256
+
+__all__ = ["write_shard", "load_split", "write_json_atomic"]
 
 _EPOCH = (1980, 1, 1, 0, 0, 0)
-
-
-def sha256_of(path: str | os.PathLike) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _atomic_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def write_shard(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> str:
@@ -46,13 +31,12 @@ def write_shard(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> str:
             info = zipfile.ZipInfo(f"{name}.npy", date_time=_EPOCH)
             info.external_attr = 0o644 << 16
             zf.writestr(info, member.getvalue())
-    path = Path(path)
-    _atomic_bytes(path, buf.getvalue())
+    atomic_write_bytes(path, buf.getvalue())
     return hashlib.sha256(buf.getvalue()).hexdigest()
 
 
 def write_json_atomic(path: str | os.PathLike, obj) -> None:
-    _atomic_bytes(Path(path), (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
 def load_split(directory: str | os.PathLike, split: str, verify: bool = False) -> dict[str, np.ndarray]:
@@ -68,7 +52,7 @@ def load_split(directory: str | os.PathLike, split: str, verify: bool = False) -
     parts: dict[str, list[np.ndarray]] = {}
     for entry in entries:
         path = directory / entry["name"]
-        if verify and sha256_of(path) != entry["sha256"]:
+        if verify and file_sha256(path) != entry["sha256"]:
             raise ValueError(f"{path} does not match the sha256 in the manifest: regenerate the data set")
         with np.load(path, allow_pickle=False) as z:
             for key in z.files:

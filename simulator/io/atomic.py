@@ -10,11 +10,12 @@ can leave behind is a temporary file whose name :func:`is_partial_name` recognis
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["PARTIAL_SUFFIX", "atomic_write_bytes", "is_partial_name", "partial_target", "remove_partials"]
+__all__ = ["PARTIAL_SUFFIX", "atomic_write_bytes", "file_sha256", "is_partial_name", "partial_target", "remove_partials"]
 
 PARTIAL_SUFFIX = ".partial"
 _FILE_MODE = 0o644
@@ -87,3 +88,12 @@ def remove_partials(folder: str | os.PathLike) -> list[str]:
             with contextlib.suppress(FileNotFoundError):
                 entry.unlink()
     return sorted(targets)
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """SHA-256 (hex) of the file at ``path``, read in 1 MiB chunks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            digest.update(chunk)
+    return digest.hexdigest()
