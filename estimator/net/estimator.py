@@ -18,7 +18,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, register
+from estimator.base import Estimate, Estimator, register, window_frame_seidel
 from estimator.classic import weighted_centroid
 
 __all__ = ["CHECKPOINT_DIR", "DEFAULT_CHECKPOINTS", "NetEstimator", "NoTokenNetEstimator"]
@@ -93,6 +93,18 @@ class NetEstimator(Estimator):
     def predictor(self) -> Any:
         """The :class:`estimator.net.predict.NetPredictor` in use."""
         return self._predictor
+
+    #: Largest distance (rad) of a prior's azimuth from a multiple of pi that is snapped onto it; a
+    #: relative coefficient error of the same size, below a 1 % calibration (see ``window_frame_seidel``).
+    azimuth_atol_rad: ClassVar[float] = 5e-3
+
+    def _estimate_local_at_azimuth(self, windows: np.ndarray, priors: np.ndarray | None,
+                                   azimuth_rad: np.ndarray | None) -> Estimate:
+        """The network is conditioned in the window's axes: rotated priors are expressed there first
+        (exact at azimuths 0 and pi; any other azimuth raises a ValueError naming ``azimuth_rad``)."""
+        if priors is not None and azimuth_rad is not None:
+            priors = window_frame_seidel(priors, azimuth_rad, atol=self.azimuth_atol_rad)
+        return self._estimate_local(windows, priors)
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
         cog_xy, flags = weighted_centroid(windows)

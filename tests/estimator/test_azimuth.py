@@ -112,3 +112,26 @@ def test_window_frame_seidel_rejects_other_azimuths_naming_them():
     np.testing.assert_array_equal(out, [[1, -1, 1, 1, -1]])
     with pytest.raises(ValueError, match="seidel"):
         window_frame_seidel(np.ones((1, 4)), [0.0])
+
+
+def test_network_takes_rotated_priors_in_the_window_frame(tmp_path):
+    """At azimuth pi the window-frame prior is (S1, -S2, S3, S4, -S5): the network must see exactly that."""
+    torch = pytest.importorskip("torch")
+    torch.set_num_threads(1)
+    from estimator.net.checkpoint import save_checkpoint
+    from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation
+
+    model = AberrationConditionedNet(NetConfig(), Normalisation(image_mean=0.1, image_std=0.2,
+                                                                 bias_scale_px=2.0))
+    path = tmp_path / "net.pt"
+    save_checkpoint({"format": 1, "model": model.state_dict(), "net_config": NetConfig().to_dict(),
+                     "normalisation": {"image_mean": 0.1, "image_std": 0.2, "seidel_scale_rad": 4 * np.pi,
+                                       "bias_scale_px": 2.0}, "manifest_hash": "0" * 64, "epoch": 0}, path)
+    est = estimator.get("net", checkpoint=path)
+    rng = np.random.default_rng(5)
+    windows = rng.uniform(0, 100, (3, 32, 32))
+    seidel = rng.uniform(-4, 4, (3, 5))
+    at_pi = est(windows, seidel, azimuth_rad=np.pi)
+    np.testing.assert_array_equal(at_pi, est(windows, seidel * np.array([1, -1, 1, 1, -1])))
+    with pytest.raises(ValueError, match="azimuth_rad"):
+        est(windows, seidel, azimuth_rad=0.3)
