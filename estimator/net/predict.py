@@ -42,6 +42,8 @@ class NetPredictor:
         self.condition = self.model.config.condition
         self.manifest_hash: str = state["manifest_hash"]
         self.epoch: int = state["epoch"]
+        #: Validation RMSE (px) of the checkpoint's best epoch, None for a checkpoint without one.
+        self.best_val_rmse_px: float | None = state.get("best_val_rmse_px")
 
     @torch.no_grad()
     def predict_bias(self, windows: np.ndarray, priors: np.ndarray) -> np.ndarray:

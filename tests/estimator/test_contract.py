@@ -31,6 +31,21 @@ DEFAULT_NOISELESS_TOL_PX = 0.05
 BATCH_TOL_PX = {"net": 1e-5, "net-notoken": 1e-5}
 
 
+def noiseless_tolerance(name: str, est: estimator.Estimator) -> float:
+    """The bound on the error for a noiseless symmetric spot.
+
+    A learned estimator's accuracy is statistical: it is measured per SNR bin against the bound in
+    ``docs/benchmarks/accuracy-vs-time.md``. Here the contract asks that it recovers a clean symmetric
+    spot (a Gaussian, not the spot model's own shape) within twice its validation RMSE, recorded in its
+    checkpoint: a broken or mis-wired network (wrong sign of eq. 6, swapped axes, lost normalisation) is
+    off by pixels and fails.
+    """
+    predictor = getattr(est, "predictor", None)
+    if predictor is not None and getattr(predictor, "best_val_rmse_px", None):
+        return max(DEFAULT_NOISELESS_TOL_PX, 2.0 * predictor.best_val_rmse_px)
+    return NOISELESS_TOL_PX.get(name, DEFAULT_NOISELESS_TOL_PX)
+
+
 def make(name: str) -> estimator.Estimator:
     if name not in estimator.names():
         pytest.skip(f"estimator {name!r} is not importable yet")
@@ -56,7 +71,7 @@ class TestEstimatorContract:
         result = est.estimate(spots(truth[:, 0], truth[:, 1]), priors=np.zeros((4, 5)))
         assert isinstance(result, Estimate)
         assert result.xy.dtype == np.float64 and result.flags.dtype == np.uint8
-        tol = NOISELESS_TOL_PX.get(name, DEFAULT_NOISELESS_TOL_PX)
+        tol = noiseless_tolerance(name, est)
         np.testing.assert_allclose(result.xy, truth, rtol=0, atol=tol)
         assert not result.flags.any()
         np.testing.assert_array_equal(est(spots(truth[:, 0], truth[:, 1]), priors=np.zeros((4, 5))), result.xy)
