@@ -94,9 +94,11 @@ class NetEstimator(Estimator):
         """The :class:`estimator.net.predict.NetPredictor` in use."""
         return self._predictor
 
-    #: Largest distance (rad) of a prior's azimuth from a multiple of pi that is snapped onto it; a
-    #: relative coefficient error of the same size, below a 1 % calibration (see ``window_frame_seidel``).
-    azimuth_atol_rad: ClassVar[float] = 5e-3
+    #: Largest distance (rad) of a prior's azimuth from a multiple of pi that is snapped onto it: a
+    #: relative coefficient error of the same size (twice that for astigmatism, ``window_frame_seidel``).
+    #: The bench's pointing jitter moves the spots' azimuth by up to ~1e-2 rad off pi; 0.02 rad keeps
+    #: the snapping error at the level of a 1-2 % calibration.
+    azimuth_atol_rad: ClassVar[float] = 0.02
 
     def _estimate_local_at_azimuth(self, windows: np.ndarray, priors: np.ndarray | None,
                                    azimuth_rad: np.ndarray | None) -> Estimate:
