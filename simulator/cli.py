@@ -12,6 +12,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     # name: (module, one-line help)
     "dataset": ("simulator.dataset.cli", "Generate the synthetic spot data set (paper Section 2.2)"),
+    "dataset-from-campaign": ("simulator.dataset.cli_campaign", "A training data set cut from rendered campaign frames"),
     "model-info": ("estimator.net.cli_info", "Parameters, FLOPs and multiply-adds of the network"),
     "train": ("estimator.net.cli", "Train the aberration-conditioned network on a data set"),
     "export-onnx": ("estimator.net.cli_export", "Export a trained network to ONNX and check it against PyTorch"),

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -21,6 +22,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: torch's)")
     parser.add_argument("--max-minutes", type=float, default=None,
                         help="wall-time budget; the run stops at an epoch boundary and can be resumed")
+    parser.add_argument("--init", default=None, metavar="CHECKPOINT",
+                        help="fine-tune: start from this checkpoint's weights and normalisation (fresh optimizer "
+                        "and schedule); its path and sha256 are recorded in the run's config and log")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt with its stored configuration "
                         "(only --device, --threads, --max-minutes and --no-progress apply)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -46,8 +50,13 @@ def run(args: argparse.Namespace) -> int:
         threads=args.threads,
         max_minutes=args.max_minutes,
         progress=not args.no_progress,
+        init_checkpoint=args.init,
     )
-    result = train(config, resume=args.resume)
+    try:
+        result = train(config, resume=args.resume)
+    except ValueError as error:
+        print(f"doublespot train: {error}", file=sys.stderr)
+        return 2
     print(
         f"{result.stop_reason}: {result.epochs_done} epochs, best validation RMSE {result.best_val_rmse_px:.4g} px "
         f"at epoch {result.best_epoch + 1}, {result.wall_s / 60:.1f} min; checkpoints in {result.out_dir}"

@@ -11,6 +11,11 @@ What differs, so that a run converges on two CPU cores in a bounded time: a line
 ``final_lr`` over the remaining steps (stepped per batch rather than per epoch); tens of epochs and a
 patience of a few epochs (the paper: 5000 and 200); an optional wall-time budget.
 
+Fine-tuning: with ``init_checkpoint`` a new run starts from that checkpoint's weights and input
+normalisation (not refitted on the new data), with a fresh optimizer, schedule and early-stopping state;
+the checkpoint's sha256 is recorded as ``init_sha256`` in the run's configuration (every checkpoint and
+the log's start record), with the validation RMSE of the initial weights (``init_val_rmse_px``).
+
 Randomness: model initialisation and dropout use the global torch generator inside
 :func:`torch.random.fork_rng`, seeded from ``seed`` and saved in every checkpoint; shuffling and the
 condition noise use their own :class:`torch.Generator`. A run resumed from ``last.pt`` on the same
@@ -18,6 +23,7 @@ device and thread count therefore continues bit-exactly.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import platform
@@ -61,6 +67,8 @@ class TrainConfig:
     threads: int | None = None
     max_minutes: float | None = None
     progress: bool = True
+    init_checkpoint: str | None = None
+    init_sha256: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
@@ -78,12 +86,15 @@ class TrainConfig:
             "threads": self.threads is None or self.threads >= 1,
             "max_minutes": self.max_minutes is None or self.max_minutes > 0.0,
             "device": self.device == "cpu" or self.device.startswith("cuda"),
+            "init_sha256": self.init_sha256 is None or (
+                len(self.init_sha256) == 64 and all(c in "0123456789abcdef" for c in self.init_sha256)),
         }
         allowed = {
             "epochs": ">= 1", "batch_size": ">= 1", "lr": "in (0, 1)", "final_lr": "in [0, lr]",
             "warmup_epochs": "in [0, epochs]", "weight_decay": ">= 0", "betas": "two values in [0, 1)",
             "condition_noise": "in [0, 1)", "patience": ">= 1", "limit": ">= 1 or None",
             "threads": ">= 1 or None", "max_minutes": "> 0 or None", "device": "'cpu' or 'cuda[:k]'",
+            "init_sha256": "64 lower-case hex digits or None",
         }
         for name, ok in checks.items():
             if not ok:
@@ -147,6 +158,33 @@ def rmse_px(model: AberrationConditionedNet, data: SpotTensors, batch_size: int 
     return math.sqrt(float(total) / max(1, len(data)))
 
 
+def initial_state(config: TrainConfig) -> tuple[dict[str, Any], TrainConfig]:
+    """Load ``config.init_checkpoint``; return it and ``config`` with ``init_sha256`` set to its sha256.
+
+    Raises
+    ------
+    ValueError
+        Naming ``init_checkpoint`` when the file is missing or not a checkpoint, ``init_sha256`` when a
+        given digest differs from the file's, ``net`` when the architecture differs from the checkpoint's.
+    """
+    path = Path(str(config.init_checkpoint))
+    if not path.is_file():
+        raise ValueError(f"TrainConfig.init_checkpoint = {str(path)!r}: no such file (--init takes a checkpoint "
+                         "written by doublespot train, e.g. estimator/net/checkpoints/net.pt)")
+    digest = hashlib.sha256(path.read_bytes()).hexdigest()
+    if config.init_sha256 is not None and config.init_sha256 != digest:
+        raise ValueError(f"TrainConfig.init_sha256 = {config.init_sha256!r}: {str(path)!r} has sha256 {digest}")
+    try:
+        state = load_checkpoint(path)
+    except ValueError as error:
+        raise ValueError(f"TrainConfig.init_checkpoint: {error}") from error
+    net = NetConfig.from_dict(state["net_config"])
+    if net != config.net:
+        raise ValueError(f"TrainConfig.net = {config.net!r}: the init checkpoint {str(path)!r} holds {net!r} "
+                         "(pass --no-condition exactly when it was trained without the condition token)")
+    return state, replace(config, init_sha256=digest)
+
+
 def _device(name: str) -> torch.device:
     if name.startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"device = {name!r}: CUDA is not available on this machine; use 'cpu'")
@@ -195,6 +233,9 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
         state = load_checkpoint(out_dir / LAST)
         stored = TrainConfig.from_dict(state["train_config"])
         config = replace(stored, **{name: getattr(config, name) for name in RUNTIME_FIELDS})
+    init = None
+    if state is None and config.init_checkpoint is not None:
+        init, config = initial_state(config)
     device = _device(config.device)
     out_dir.mkdir(parents=True, exist_ok=True)
     previous_threads = torch.get_num_threads()
@@ -203,12 +244,13 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     fork_devices = [device.index or 0] if device.type == "cuda" else []
     try:
         with torch.random.fork_rng(devices=fork_devices):
-            return _run(config, state, device, out_dir)
+            return _run(config, state, device, out_dir, init)
     finally:
         torch.set_num_threads(previous_threads)
 
 
-def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir: Path) -> TrainResult:
+def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir: Path,
+         init: dict | None = None) -> TrainResult:
     from tqdm.auto import tqdm
 
     session_start = time.perf_counter()
@@ -220,13 +262,16 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         )
     train_set = load_split(config.data_dir, "train", config.limit)
     val_set = load_split(config.data_dir, "val", config.limit)
+    stored = state if state is not None else init
     normalisation = (
-        Normalisation(**state["normalisation"]) if state is not None else fit_normalisation(train_set)
+        Normalisation(**stored["normalisation"]) if stored is not None else fit_normalisation(train_set)
     )
     train_set, val_set = train_set.to(device), val_set.to(device)
 
     torch.manual_seed(config.seed)
     model = AberrationConditionedNet(config.net, normalisation).to(device)
+    if init is not None:
+        model.load_state_dict(init["model"])
     optimizer = torch.optim.AdamW(
         model.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay
     )
@@ -254,6 +299,8 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         history, wall_before = list(state["history"]), state["wall_s"]
 
     log_path = out_dir / LOG
+    init_record = {} if init is None else {"init_checkpoint": config.init_checkpoint, "init_sha256": config.init_sha256,
+                                           "init_val_rmse_px": rmse_px(model, val_set)}
     _log(log_path, {
         "event": "resume" if state is not None else "start",
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -269,6 +316,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         "manifest_hash": data_hash,
         "normalisation": normalisation.to_dict(),
         "config": config.to_dict(),
+        **init_record,
     })
 
     stop_reason, last_epoch_s, epoch = "epochs", 0.0, start_epoch - 1

@@ -1,0 +1,83 @@
+#!/usr/bin/env bash
+# Fine-tune the shipped network on windows cut from rendered bench frames and compare the bench's spacing
+# SD and RMSE before and after (docs/finetune.md). Not run by the tests.
+# Usage: scripts/finetune_bench.sh [TRAIN_FRAMES per scene (default 1000)] [EVAL_FRAMES per scene (default: the
+#        scenes' full sequences)] [extra `doublespot train` arguments, e.g. --max-minutes 60 --device cuda]
+# 1. training campaigns of both scenes with seeds other than the evaluation sequences' (the scenes' own
+#    sequence.seed), so no training frame is an evaluation frame;
+# 2. doublespot dataset-from-campaign: detected windows in photo-electrons, labels from the truth, split by frame;
+# 3. doublespot train --init estimator/net/checkpoints/net.pt (weights and normalisation of the shipped run);
+# 4. the evaluation sequences with `doublespot spacing` (the shipped network, "before"), then the fine-tuned
+#    network on the same frames with the same perturbed-1% priors ("after").
+# Outputs in out/finetune/: train-*/ (campaigns), dataset/, run/ (checkpoints, log, curves), eval/ (evaluation
+# campaigns), before/spacing.json, after/spacing.json.
+set -euo pipefail
+cd "$(dirname "${BASH_SOURCE[0]}")/.."
+. scripts/setup.sh
+train_frames="${1:-1000}"
+eval_frames="${2:-}"
+shift 2 || shift $# || true
+work=out/finetune
+init=estimator/net/checkpoints/net.pt
+scenes=(scenes/wedge-49px.toml scenes/wedge-115px.toml)
+train_seeds=(49001 115001)
+[ -f "$init" ] || { echo "no $init: train the network first (docs/network.md)" >&2; exit 1; }
+
+campaigns=()
+for k in 0 1; do
+    name=$(basename "${scenes[$k]}" .toml)
+    eval_seed=$(sed -n 's/^seed *= *\([0-9]*\).*/\1/p' "${scenes[$k]}")
+    [ "${train_seeds[$k]}" != "$eval_seed" ] || { echo "training seed equals $name's evaluation seed" >&2; exit 1; }
+    doublespot render "${scenes[$k]}" --frames "$train_frames" --out "$work/train-$name" \
+        --set "sequence.seed=${train_seeds[$k]}" --workers 2 --quiet
+    campaigns+=("$work/train-$name")
+done
+
+[ -f "$work/dataset/manifest.json" ] || doublespot dataset-from-campaign "${campaigns[@]}" --out "$work/dataset" \
+    --val-fraction 0.15 --test-fraction 0.15 --seed 0 --no-progress
+
+resume=()
+[ -f "$work/run/last.pt" ] && resume=(--resume)
+doublespot train --data "$work/dataset" --out "$work/run" --init "$init" --epochs 10 --lr 1e-4 \
+    --warmup-epochs 0 --patience 3 --threads 2 --no-progress "${resume[@]}" "$@"
+
+frames=()
+[ -n "$eval_frames" ] && frames=(--frames "$eval_frames")
+doublespot spacing "${scenes[@]}" "${frames[@]}" --estimators cog,gfit,net --work "$work/eval" \
+    --out "$work/before" --no-figures --quiet
+
+python - "$work/run/best.pt" "$work" "$eval_frames" "${scenes[@]}" <<'EOF'
+# "After": the fine-tuned checkpoint on the frames `doublespot spacing` rendered, with the generator it used
+# for scene k ([seed 0, 1, k]), so both networks see the same windows and the same perturbed priors.
+import json, sys
+from pathlib import Path
+import numpy as np
+import estimator
+from estimator.spacing import bench, report
+from estimator.spacing.roster import Roster
+from simulator.scene import load_scene
+
+checkpoint, work, n, *scenes = sys.argv[1:]
+roster = Roster({"net": estimator.get("net", checkpoint=checkpoint)}, {})
+out = {"checkpoint": checkpoint, "priors": "perturbed 1%", "bench": {}}
+for k, path in enumerate(scenes):
+    scene = load_scene(path)
+    folder = Path(work) / "eval" / scene.scene.name
+    result, frames = bench.run_bench(folder, scene, np.random.default_rng([0, 1, k]), 0.01, False,
+                                     int(n) if n else scene.sequence.frames, roster)
+    out["bench"][result.name] = report.sequence_dict(result, {"folder": str(folder), "n_missed": frames.n_missed})
+    print(report.table(out["bench"][result.name]))
+Path(work, "after").mkdir(exist_ok=True)
+Path(work, "after", "spacing.json").write_text(json.dumps(out, indent=2) + "\n")
+EOF
+
+python - "$work" <<'EOF'
+import json, sys
+work = sys.argv[1]
+before = json.load(open(f"{work}/before/spacing.json"))["bench"]
+after = json.load(open(f"{work}/after/spacing.json"))["bench"]
+print(f"{'sequence':<14}{'net SD before':>15}{'after':>10}{'RMSE before':>14}{'after':>10}  px")
+for name, seq in after.items():
+    b, a = before[name]["estimators"]["net"], seq["estimators"]["net"]
+    print(f"{name:<14}{b['sd_px']:>15.4f}{a['sd_px']:>10.4f}{b['rmse_px']:>14.4f}{a['rmse_px']:>10.4f}")
+EOF
