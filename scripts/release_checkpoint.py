@@ -3,8 +3,9 @@
     python scripts/release_checkpoint.py runs/net estimator/net/checkpoints/net.pt --command "doublespot train ..."
 
 writes the inference checkpoint (``best.pt`` without optimizer/scheduler/RNG states), the run's training
-log and curves beside it (``net.train_log.jsonl``, ``net.curves.png``) and ``net.json``: the command that
-trained it, the data set's manifest hash, the best epoch and its validation RMSE.
+log and curves beside it (``net.train_log.jsonl``, ``net.curves.png``; with ``--previous-run`` also the
+earlier stages' as ``net.stage1.*``) and ``net.json``: the command(s) that trained it, the data set's
+manifest hash, the best epoch and its validation RMSE.
 """
 from __future__ import annotations
 
@@ -21,6 +22,9 @@ def main(argv=None) -> int:
     parser.add_argument("run", help="training run folder (best.pt, train_log.jsonl, curves.png)")
     parser.add_argument("destination", help="checkpoint path to write, e.g. estimator/net/checkpoints/net.pt")
     parser.add_argument("--command", required=True, help="the command line that trained the run")
+    parser.add_argument("--previous-run", action="append", default=[],
+                        help="an earlier stage the run was initialised from (--init): its log and curves are "
+                             "kept too, as NAME.stage1.*, NAME.stage2.*, ... (repeatable, in order)")
     parser.add_argument("--data-command", default="scripts/dataset_summary.sh data/ds50k",
                         help="the command that made its data set")
     args = parser.parse_args(argv)
@@ -28,12 +32,15 @@ def main(argv=None) -> int:
     dest.parent.mkdir(parents=True, exist_ok=True)
     state = release_checkpoint(run / "best.pt", dest)
     stem = dest.with_suffix("")
-    for name, suffix in (("train_log.jsonl", ".train_log.jsonl"), ("curves.png", ".curves.png")):
-        if (run / name).exists():
-            shutil.copyfile(run / name, str(stem) + suffix)
+    stages = [(Path(p), f".stage{k + 1}") for k, p in enumerate(args.previous_run)] + [(run, "")]
+    for folder, tag in stages:
+        for name, suffix in (("train_log.jsonl", ".train_log.jsonl"), ("curves.png", ".curves.png")):
+            if (folder / name).exists():
+                shutil.copyfile(folder / name, str(stem) + tag + suffix)
     info = {
         "checkpoint": dest.name,
         "train_command": args.command,
+        "previous_stages": [str(p) for p in args.previous_run],
         "data_command": args.data_command,
         "manifest_hash": state["manifest_hash"],
         "best_epoch": state["best_epoch"],
