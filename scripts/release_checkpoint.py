@@ -45,13 +45,13 @@ def main(argv=None) -> int:
         "manifest_hash": state["manifest_hash"],
         "best_epoch": state["best_epoch"],
         "best_val_rmse_px": state["best_val_rmse_px"],
-        "epochs_completed": state["epoch"] + 1,
-        "wall_s": state["wall_s"],
+        "epochs_at_best": state["epoch"] + 1,
+        "wall_s_at_best": state["wall_s"],
         "torch_version": str(state["torch_version"]),
         "net_config": state["net_config"],
     }
     Path(str(stem) + ".json").write_text(json.dumps(info, indent=2) + "\n")
-    print(json.dumps({k: info[k] for k in ("best_epoch", "best_val_rmse_px", "epochs_completed")}))
+    print(json.dumps({k: info[k] for k in ("best_epoch", "best_val_rmse_px", "epochs_at_best")}))
     return 0
 
 
