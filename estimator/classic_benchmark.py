@@ -25,7 +25,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -218,25 +217,10 @@ def machine_info() -> dict[str, Any]:
     """CPU model, cores, load averages, BLAS thread setting and library versions."""
     import scipy
 
-    model = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": model,
-        "logical_cores": os.cpu_count(),
-        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],
-        "openblas_num_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
-        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "scipy": scipy.__version__,
-    }
+    from simulator.machine import machine_info as base_info
+
+    return base_info(openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
+                     omp_num_threads=os.environ.get("OMP_NUM_THREADS"), scipy=scipy.__version__)
 
 
 def run_benchmark(timing_spots: int = 2000, fallback_spots: int = 1000,

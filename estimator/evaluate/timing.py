@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from simulator.machine import cpu_model
+
 __all__ = ["timed_estimate", "single_spot_rate", "machine_info", "set_threads"]
 
 
@@ -49,17 +51,6 @@ def single_spot_rate(est: Any, windows: np.ndarray, priors: np.ndarray | None, n
     return {"spots_per_s_single": done / seconds, "n_single": done}
 
 
-def _cpu_model() -> str:
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
-
-
 def set_threads(threads: int | None) -> None:
     """Set the torch (when torch is importable) and Dr.Jit thread counts; ``None`` leaves the defaults."""
     if threads is None:
@@ -83,7 +74,7 @@ def machine_info() -> dict[str, Any]:
     """CPU model, logical cores, the torch and Dr.Jit thread counts, the 1/5/15-minute load average,
     Python and library versions."""
     info: dict[str, Any] = {
-        "cpu_model": _cpu_model(),
+        "cpu_model": cpu_model(),
         "cores": os.cpu_count(),
         "platform": platform.platform(),
         "python": platform.python_version(),

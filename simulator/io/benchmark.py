@@ -22,7 +22,6 @@ import argparse
 import dataclasses
 import json
 import os
-import platform
 import tempfile
 import time
 from collections.abc import Sequence
@@ -143,25 +142,10 @@ def machine_info(folder: str | os.PathLike) -> dict[str, Any]:
     """CPU model, cores, load averages, file system of ``folder`` and library versions."""
     import OpenEXR
 
-    model = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu": model,
-        "logical_cores": os.cpu_count(),
-        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],
-        "file_system": _file_system(folder),
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "openexr": getattr(OpenEXR, "__version__", "unknown"),
-        "openexr_global_threads": OpenEXR.global_thread_count(),
-    }
+    from ..machine import machine_info as base_info
+
+    return base_info(file_system=_file_system(folder), openexr=getattr(OpenEXR, "__version__", "unknown"),
+                     openexr_global_threads=OpenEXR.global_thread_count())
 
 
 def _file_system(folder: str | os.PathLike) -> str:

@@ -41,6 +41,7 @@ import numpy as np
 
 from .numerics import Numerics
 from .pupil import alias_energy_fraction, make_pupil_grid, seidel_coefficients
+from ..machine import cpu_model
 from .benchmark_report import row_line as _row_line, write_outputs
 from .spot import SamplingError, SpotModel
 
@@ -345,15 +346,7 @@ def _numpy_rows(geometry: Geometry, nm: Numerics, seidel, centres, reference, po
 
 # ---------------------------------------------------------------------------------------------------
 def _machine(threads: int) -> dict:
-    model = ""
-    try:
-        with open("/proc/cpuinfo") as fh:
-            for line in fh:
-                if line.startswith("model name"):
-                    model = line.split(":", 1)[1].strip()
-                    break
-    except OSError:
-        pass
+    model = cpu_model()
     load = list(os.getloadavg())
     cores = os.cpu_count() or 1
     return {"cpu_model": model, "cores": cores, "drjit_threads": threads,

@@ -13,7 +13,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import tempfile
 import time
 from pathlib import Path
@@ -35,25 +34,11 @@ STEPS = ("pointing", "trace", "spot_windows", "placement", "detector", "exr_writ
 
 def machine_info() -> dict[str, Any]:
     """CPU model, logical cores, cores this process may use, load averages, library versions."""
-    model = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                model = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
     import OpenEXR
 
-    return {
-        "cpu": model,
-        "logical_cores": os.cpu_count(),
-        "usable_cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
-        "load_average_1_5_15": [round(v, 2) for v in os.getloadavg()],
-        "python": platform.python_version(),
-        "numpy": np.__version__,
-        "openexr": getattr(OpenEXR, "__version__", "unknown"),
-    }
+    from ..machine import machine_info as base_info
+
+    return base_info(openexr=getattr(OpenEXR, "__version__", "unknown"))
 
 
 def _stats(values: list[float]) -> dict[str, float]:
