@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -298,14 +297,9 @@ def markdown_report(result: dict[str, Any]) -> str:
 def write_report(result: dict[str, Any], out_dir: str | os.PathLike,
                  stem: str = "classic-estimators") -> tuple[Path, Path]:
     """Write ``STEM.json`` and ``STEM.md`` into ``out_dir`` atomically; return their paths."""
-    from simulator.io.atomic import atomic_write_bytes
+    from simulator.io.atomic import write_json_and_markdown
 
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    js, md = out / f"{stem}.json", out / f"{stem}.md"
-    atomic_write_bytes(js, (json.dumps(result, indent=2) + "\n").encode())
-    atomic_write_bytes(md, markdown_report(result).encode())
-    return js, md
+    return write_json_and_markdown(out_dir, stem, result, markdown_report(result))
 
 
 def main(argv: list[str] | None = None) -> int:

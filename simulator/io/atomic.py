@@ -15,7 +15,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["PARTIAL_SUFFIX", "atomic_write_bytes", "file_sha256", "is_partial_name", "partial_target", "remove_partials"]
+__all__ = ["PARTIAL_SUFFIX", "atomic_write_bytes", "file_sha256", "write_json_and_markdown", "is_partial_name", "partial_target", "remove_partials"]
 
 PARTIAL_SUFFIX = ".partial"
 _FILE_MODE = 0o644
@@ -97,3 +97,16 @@ def file_sha256(path: str | os.PathLike) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
+
+
+def write_json_and_markdown(out_dir: str | os.PathLike, stem: str, result, markdown: str) -> tuple[Path, Path]:
+    """Write a benchmark's ``STEM.json`` (``result``, indented) and ``STEM.md`` into ``out_dir``
+    atomically; return their paths."""
+    import json
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    js, md = out / f"{stem}.json", out / f"{stem}.md"
+    atomic_write_bytes(js, (json.dumps(result, indent=2) + "\n").encode())
+    atomic_write_bytes(md, markdown.encode())
+    return js, md

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import os
 import tempfile
 import time
@@ -31,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from simulator.detector import Adc, DetectorNoise, FullWell, Gain, ReadNoise, ShotNoise
-from simulator.io.atomic import atomic_write_bytes
+from simulator.io.atomic import write_json_and_markdown
 from simulator.io.exr import compression_name, read_frame, write_frame
 
 __all__ = [
@@ -279,12 +278,7 @@ def markdown_report(result: dict[str, Any]) -> str:
 
 def write_report(result: dict[str, Any], out_dir: str | os.PathLike, stem: str = "exr-io") -> tuple[Path, Path]:
     """Write ``STEM.json`` and ``STEM.md`` into ``out_dir`` atomically; return their paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    js, md = out / f"{stem}.json", out / f"{stem}.md"
-    atomic_write_bytes(js, (json.dumps(result, indent=2) + "\n").encode())
-    atomic_write_bytes(md, markdown_report(result).encode())
-    return js, md
+    return write_json_and_markdown(out_dir, stem, result, markdown_report(result))
 
 
 def main(argv: list[str] | None = None) -> int:
