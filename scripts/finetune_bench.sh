@@ -8,7 +8,7 @@
 # 2. doublespot dataset-from-campaign: detected windows in photo-electrons, labels from the truth, split by frame;
 # 3. doublespot train --init estimator/net/checkpoints/net.pt (weights and normalisation of the shipped run);
 # 4. the evaluation sequences with `doublespot spacing` (the shipped network, "before"), then the fine-tuned
-#    network on the same frames with the same perturbed-1% priors ("after").
+#    network on the same frames with the same perturbed-1% priors ("after", `--option net.checkpoint=...`).
 # Outputs in out/finetune/: train-*/ (campaigns), dataset/, run/ (checkpoints, log, curves), eval/ (evaluation
 # campaigns), before/spacing.json, after/spacing.json.
 set -euo pipefail
@@ -46,30 +46,11 @@ frames=()
 doublespot spacing "${scenes[@]}" "${frames[@]}" --estimators cog,gfit,net --work "$work/eval" \
     --out "$work/before" --no-figures --quiet
 
-python - "$work/run/best.pt" "$work" "$eval_frames" "${scenes[@]}" <<'EOF'
-# "After": the fine-tuned checkpoint on the frames `doublespot spacing` rendered, with the generator it used
-# for scene k ([seed 0, 1, k]), so both networks see the same windows and the same perturbed priors.
-import json, sys
-from pathlib import Path
-import numpy as np
-import estimator
-from estimator.spacing import bench, report
-from estimator.spacing.roster import Roster
-from simulator.scene import load_scene
-
-checkpoint, work, n, *scenes = sys.argv[1:]
-roster = Roster({"net": estimator.get("net", checkpoint=checkpoint)}, {})
-out = {"checkpoint": checkpoint, "priors": "perturbed 1%", "bench": {}}
-for k, path in enumerate(scenes):
-    scene = load_scene(path)
-    folder = Path(work) / "eval" / scene.scene.name
-    result, frames = bench.run_bench(folder, scene, np.random.default_rng([0, 1, k]), 0.01, False,
-                                     int(n) if n else scene.sequence.frames, roster)
-    out["bench"][result.name] = report.sequence_dict(result, {"folder": str(folder), "n_missed": frames.n_missed})
-    print(report.table(out["bench"][result.name]))
-Path(work, "after").mkdir(exist_ok=True)
-Path(work, "after", "spacing.json").write_text(json.dumps(out, indent=2) + "\n")
-EOF
+# "After": the fine-tuned checkpoint on the same frames (the campaigns in $work/eval are resumed, not
+# re-rendered) with the same perturbed-1% priors (the prior generator depends on --seed and the scene's
+# position only), so both networks see the same windows.
+doublespot spacing "${scenes[@]}" "${frames[@]}" --estimators cog,gfit,net --work "$work/eval" \
+    --option "net.checkpoint=$work/run/best.pt" --out "$work/after" --no-figures --quiet
 
 python - "$work" <<'EOF'
 import json, sys

@@ -34,14 +34,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true", help="write the JSON and Markdown only")
 
 
-def parse_overrides(items: list[str]) -> dict[str, dict[str, Any]]:
-    """``["net.checkpoint=a.pt", "mle.max_iter=60"]`` -> ``{"net": {"checkpoint": "a.pt"}, "mle": {"max_iter": 60}}``."""
+def parse_overrides(items: list[str], flag: str = "--set") -> dict[str, dict[str, Any]]:
+    """``["net.checkpoint=a.pt", "mle.max_iter=60"]`` -> ``{"net": {"checkpoint": "a.pt"}, "mle": {"max_iter": 60}}``.
+
+    ``flag`` names the command-line option in the error raised for a malformed item.
+    """
     out: dict[str, dict[str, Any]] = {}
     for item in items:
         key, sep, value = item.partition("=")
         name, dot, option = key.partition(".")
         if not (sep and dot and name and option):
-            raise ValueError(f"--set: {item!r} must look like NAME.KEY=VALUE (e.g. net.checkpoint=best.pt)")
+            raise ValueError(f"{flag}: {item!r} must look like NAME.KEY=VALUE (e.g. net.checkpoint=best.pt)")
         try:
             parsed = json.loads(value)
         except json.JSONDecodeError:

@@ -44,6 +44,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                         help="scene field override, as for render (repeatable)")
     parser.add_argument("--estimators", default=None, help="comma-separated names (default: every available one)")
+    parser.add_argument("--option", dest="options", action="append", default=[], metavar="NAME.KEY=VALUE",
+                        help="estimator option, e.g. net.checkpoint=out/finetune/run/best.pt (VALUE parsed as "
+                             "JSON when it is JSON, else a string; as evaluate's --set); repeatable")
     parser.add_argument("--work", default="out/spacing", help="folder for rendered campaigns (default out/spacing)")
     parser.add_argument("--workers", type=int, default=1, help="render processes (default 1)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated test and the prior errors")
@@ -70,6 +73,8 @@ def _command(args: argparse.Namespace) -> str:
         parts += ["--snr-db", *[f"{s:g}" for s in args.snr_db]]
     for item in args.overrides:
         parts += ["--set", item]
+    for item in args.options:
+        parts += ["--option", item]
     return shlex.join(parts)
 
 
@@ -87,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from estimator.evaluate.cli import parse_overrides
     from estimator.spacing import bench, figures, report
     from estimator.spacing.roster import build_roster
     from estimator.spacing.simulated import SimulatedConfig, run_simulated
@@ -96,6 +102,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         _check(args)
         only = None if args.estimators is None else [n.strip() for n in args.estimators.split(",") if n.strip()]
+        options = parse_overrides(args.options, flag="--option")
         targets = list(args.targets)
         simulated = args.simulated
         if not targets and not simulated:
@@ -110,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
             for snr in args.snr_db:
                 config = SimulatedConfig(n_frames=n_sim, snr_db=snr, spacing_px=args.spacing_px,
                                          displacement=args.displacement, displacement_px=args.displacement_px)
-                roster = build_roster(config.model_optics, only)
+                roster = build_roster(config.model_optics, only, options)
                 result, seq = run_simulated(config, np.random.default_rng([args.seed, 0]), roster)
                 sequences[result.name] = report.sequence_dict(result, {"snr_db": snr,
                                                                        "signal_e": seq.signal_e.tolist()})
@@ -132,7 +139,7 @@ def run(args: argparse.Namespace) -> int:
                 n = args.frames or (QUICK_BENCH_FRAMES if args.quick else scene.sequence.frames)
                 folder = bench.render_sequence(path, n, Path(args.work) / scene.scene.name, args.overrides,
                                                workers=args.workers, progress=not args.quiet)
-            roster = build_roster(bench.bench_optics(scene), only)
+            roster = build_roster(bench.bench_optics(scene), only, options)
             result, frames = bench.run_bench(folder, scene, np.random.default_rng([args.seed, 1, k]),
                                              args.relative_error, args.exact_priors, n, roster)
             entry = report.sequence_dict(result, {"folder": str(folder), "n_missed": frames.n_missed,
@@ -141,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
             bench_section = (bench_section or {}) | {result.name: entry}
             bench_results.append(result)
             print(report.table(entry))
-        report.write_json(out / "spacing.json", _command(args), machine_info(), args.seed, sim_section, bench_section)
+        report.write_json(out / "spacing.json", _command(args), machine_info(), args.seed, sim_section, bench_section,
+                          options)
         written = [] if args.no_figures else figures.write_all(out, sim_results, bench_results, 20.0)
     except (SceneError, ValueError, OSError) as error:
         print(f"doublespot spacing: {error}", file=sys.stderr)

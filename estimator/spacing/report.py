@@ -67,14 +67,20 @@ def table(seq: dict[str, Any]) -> str:
 
 
 def write_json(path: str | Path, command: str, machine: dict[str, Any], seed: int,
-               simulated: dict[str, Any] | None, bench: dict[str, Any] | None) -> dict[str, Any]:
-    """Write the report (``simulated`` and/or ``bench`` sections) and return it."""
+               simulated: dict[str, Any] | None, bench: dict[str, Any] | None,
+               estimator_options: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """Write the report (``simulated`` and/or ``bench`` sections) and return it.
+
+    ``estimator_options`` (``--option``, e.g. another network checkpoint) is recorded as given; ``{}``
+    means every estimator ran with its defaults (the shipped checkpoints).
+    """
     report = {
         "schema": SCHEMA,
         "date_utc": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "command": command,
         "seed": seed,
         "machine": machine,
+        "estimator_options": dict(estimator_options or {}),
         "paper_reference": PAPER_REFERENCE,
         "simulated": simulated,
         "bench": bench,

@@ -57,28 +57,39 @@ class Roster:
     skipped: dict[str, str]
 
 
-def build_roster(optics: Optics, only: list[str] | None = None) -> Roster:
+def build_roster(optics: Optics, only: list[str] | None = None,
+                 options: dict[str, dict[str, Any]] | None = None) -> Roster:
     """Build every registered estimator (or those in ``only``) for ``optics``.
 
-    The MLE gets the optics and read noise; every other estimator its defaults. A name in ``only`` that
-    is not registered raises ``ValueError`` naming it and listing the known ones.
+    The MLE gets the optics and read noise; every other estimator its defaults. ``options`` adds or
+    replaces constructor keywords per name (``{"net": {"checkpoint": "runs/net-ft/best.pt"}}``, the
+    ``--option`` of ``doublespot spacing``). A name in ``only`` or ``options`` that is not registered
+    raises ``ValueError`` naming it and listing the known ones; so do options for a name not run and a
+    keyword the estimator does not take (:func:`estimator.get`).
     """
     known = estimator.names()
     wanted = known if only is None else list(only)
-    unknown = [n for n in wanted if n not in known]
+    extra = dict(options or {})
+    unknown = [n for n in [*wanted, *extra] if n not in known]
     if unknown:
         raise ValueError(f"estimators: unknown {unknown}; known: {', '.join(known)}")
+    unused = [n for n in extra if n not in wanted]
+    if unused:
+        raise ValueError(f"--option: {unused} not among the estimators run ({', '.join(sorted(wanted))})")
     built: dict[str, Estimator] = {}
     skipped: dict[str, str] = {}
     for name in sorted(wanted):
-        options: dict[str, Any] = {}
+        kwargs: dict[str, Any] = {}
         if name == "mle":
-            options = dict(pixels_per_lambda_f_over_d=optics.pixels_per_lambda_f_over_d,
-                           w0_over_r=optics.w0_over_r, window=optics.window, stop=optics.stop,
-                           read_noise_e=optics.read_noise_e)
+            kwargs = dict(pixels_per_lambda_f_over_d=optics.pixels_per_lambda_f_over_d,
+                          w0_over_r=optics.w0_over_r, window=optics.window, stop=optics.stop,
+                          read_noise_e=optics.read_noise_e)
+        kwargs |= extra.get(name, {})
         try:
-            built[name] = estimator.get(name, **options)
+            built[name] = estimator.get(name, **kwargs)
         except FileNotFoundError as err:
+            if "checkpoint" in extra.get(name, {}):
+                raise ValueError(f"--option {name}.checkpoint: {err}") from err
             skipped[name] = f"not available: {err}"
     return Roster(built, skipped)
 

@@ -115,6 +115,23 @@ def test_net_is_skipped_cleanly_without_its_checkpoint():
     assert "net" in roster.skipped and "checkpoint" in roster.skipped["net"]
 
 
+def test_roster_options_reach_the_constructor_over_the_bench_defaults():
+    roster = build_roster(Optics(read_noise_e=7.0), ["mle", "cog"], {"mle": {"max_iter": 5}})
+    mle = roster.estimators["mle"]
+    assert mle.max_iter == 5 and mle.read_noise_e == 7.0  # the option and the bench's optics, both kept
+    with pytest.raises(ValueError, match="not among the estimators run"):
+        build_roster(Optics(), ["cog"], {"mle": {"max_iter": 5}})
+    with pytest.raises(ValueError, match="unknown"):
+        build_roster(Optics(), ["cog"], {"nope": {"x": 1}})
+    with pytest.raises(ValueError, match="accepted options"):
+        build_roster(Optics(), ["mle"], {"mle": {"no_such_option": 1}})
+
+
+def test_an_explicit_missing_checkpoint_is_an_error_not_a_skip(tmp_path):
+    with pytest.raises(ValueError, match="net.checkpoint"):
+        build_roster(Optics(), ["net"], {"net": {"checkpoint": str(tmp_path / "missing.pt")}})
+
+
 def test_prior_labels():
     assert priors_label(0.01, False) == "perturbed 1%"
     assert priors_label(0.01, True) == "exact"
@@ -146,6 +163,33 @@ def test_spacing_command_on_a_campaign_writes_the_report(campaign, tmp_path):
     assert seq["estimators"]["mle"]["prior_frame"] == "field frame + azimuth_rad"
     if not net_buildable():
         assert "net" in seq["skipped"] and "net" not in seq["estimators"]
+
+
+def test_option_chooses_the_network_checkpoint_and_is_recorded(campaign, tmp_path):
+    if not net_buildable():
+        pytest.skip("no shipped net checkpoint to copy")
+    from estimator.net.estimator import DEFAULT_CHECKPOINTS
+    copy = tmp_path / "copy.pt"
+    copy.write_bytes(DEFAULT_CHECKPOINTS["net"].read_bytes())
+    common = ["spacing", str(campaign), "--scene", str(SCENE), "--no-figures", "--estimators", "cog,net"]
+    assert main([*common, "--out", str(tmp_path / "a")]) == 0
+    assert main([*common, "--out", str(tmp_path / "b"), "--option", f"net.checkpoint={copy}"]) == 0
+    a, b = (json.loads((tmp_path / k / "spacing.json").read_text()) for k in "ab")
+    assert a["estimator_options"] == {} and b["estimator_options"] == {"net": {"checkpoint": str(copy)}}
+    assert f"--option net.checkpoint={copy}" in b["command"]
+    ea, eb = a["bench"]["wedge-49px"]["estimators"]["net"], b["bench"]["wedge-49px"]["estimators"]["net"]
+    assert ea["sd_px"] == eb["sd_px"] and ea["rmse_px"] == eb["rmse_px"]  # same weights, same frames, same priors
+
+
+@pytest.mark.parametrize("option, message", [("net.checkpoint=/no/such.pt", "does not exist"),
+                                             ("netcheckpoint", "must look like NAME.KEY=VALUE"),
+                                             ("mle.max_iter=5", "not among the estimators run")])
+def test_bad_option_is_refused_naming_it(campaign, tmp_path, capsys, option, message):
+    out = tmp_path / "bad"
+    assert main(["spacing", str(campaign), "--scene", str(SCENE), "--no-figures", "--estimators", "cog,net",
+                 "--out", str(out), "--option", option]) == 2
+    assert message in capsys.readouterr().err
+    assert not (out / "spacing.json").exists()
 
 
 def test_exact_priors_are_the_truth_and_perturbed_ones_are_about_one_percent_off(campaign):
