@@ -2,7 +2,8 @@
 
 The Markdown holds, in this order: the run (data, machine, threads, command); loud warnings for any
 result below the Cramer-Rao bound; the overall table; the Pareto front; the per-SNR-bin table; the prior
-sensitivity; the 18 aberration conditions; the skipped estimators; and, apart and labelled as such, the
+sensitivity; the 18 aberration conditions; the condition-token ablation (``net`` against ``net-notoken``,
+when both ran); the skipped estimators; and, apart and labelled as such, the
 numbers the paper reports (:data:`PAPER_REFERENCE`), which this project does not reproduce here.
 """
 from __future__ import annotations
@@ -114,6 +115,28 @@ def _conditions_table(report: dict) -> list[str]:
     return rows
 
 
+def _ablation_table(report: dict) -> list[str]:
+    abl = report.get("ablation")
+    if not abl:
+        return []
+    with_token, without = abl["estimators"]
+    rows = [f"`{with_token}` (conditioned on the exact Seidel prior) against `{without}`, the same network and "
+            "training recipe without the condition token, on the same spots. RMSE in px (RMSE / CRLB); the last "
+            "column is the RMSE without the token over the RMSE with it.", "",
+            f"| SNR dB | n | CRLB | {with_token} | {without} | ratio |", "|---|---|---|---|---|---|"]
+    for b in [*abl["by_snr_bin"], {**abl["overall"], "snr_db_lo": None}]:
+        where = "all" if b["snr_db_lo"] is None else f"{b['snr_db_lo']:g}-{b['snr_db_hi']:g}"
+        x, y = b[with_token], b[without]
+        rows.append(f"| {where} | {b['n']} | {_f(b['crlb_px'])} | {_f(x['rmse_px'])} ({_f(x['rmse_over_crlb'], 2)}) "
+                    f"| {_f(y['rmse_px'])} ({_f(y['rmse_over_crlb'], 2)}) | {_f(b['rmse_ratio_without_over_with'], 2)} |")
+    sub = abl.get("subset")
+    if sub:
+        cells = [(k, v) for k, v in sub.items() if k != "n"]
+        rows += ["", f"On the {sub['n']}-spot prior-sensitivity subset: " + "; ".join(
+            f"{k} {_f(v['rmse_px'])} px ({_f(v['rmse_over_crlb'], 2)})" for k, v in cells) + "."]
+    return rows
+
+
 def format_markdown(report: dict, figures: list[str] | None = None) -> str:
     """The Markdown report of :func:`estimator.evaluate.runner.evaluate`'s ``report``."""
     d, m = report["data"], report["machine"]
@@ -164,6 +187,8 @@ def format_markdown(report: dict, figures: list[str] | None = None) -> str:
         *_conditions_table(report),
         "",
     ]
+    if report.get("ablation"):
+        lines += ["## The condition token (ablation)", "", *_ablation_table(report), ""]
     if report["skipped"]:
         lines += ["## Skipped estimators", ""]
         lines += [f"- `{n}`: {why}" for n, why in report["skipped"].items()]

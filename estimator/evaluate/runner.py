@@ -33,10 +33,18 @@ import numpy as np
 from estimator.evaluate import metrics
 from estimator.evaluate.timing import machine_info, set_threads, single_spot_rate, timed_estimate
 
-__all__ = ["EvaluationSettings", "EvaluationResult", "PRIOR_USERS", "GAMMAS", "build_estimators", "evaluate"]
+__all__ = ["ABLATION", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "PRIOR_USERS", "GAMMAS",
+           "ablation", "build_estimators", "evaluate"]
 
 PRIOR_USERS: tuple[str, ...] = ("mle", "net")
 """Estimators whose answer depends on the Seidel prior (``net-notoken`` ignores it by construction)."""
+
+PRIOR_REFERENCES: tuple[str, ...] = ("net-notoken",)
+"""Estimators run through the prior-sensitivity table as references although they take no prior: the
+network trained without the condition token must give the same row in every column."""
+
+ABLATION: tuple[str, str] = ("net", "net-notoken")
+"""The conditioned network and the same network trained without the condition token (the real ablation)."""
 
 GAMMAS: tuple[float, ...] = (0.05, 0.1, 0.2)
 """Relative prior perturbations of the sensitivity table (paper eq. 8)."""
@@ -297,6 +305,7 @@ def evaluate(settings: EvaluationSettings, command: str = "",
         "pareto_front": front,
         "prior_sensitivity": sensitivity,
         "conditions": conditions,
+        "ablation": ablation(results, sensitivity),
         "below_crlb": below,
         "wall_seconds": time.perf_counter() - t_start,
     }
@@ -305,6 +314,39 @@ def evaluate(settings: EvaluationSettings, command: str = "",
             f"SNR {item['snr_db_lo']}..{item['snr_db_hi']} dB: RMSE/CRLB {item['rmse_over_crlb']:.3f} "
             f"< {item['threshold']:.3f} (n = {item['n']})")
     return EvaluationResult(report, errors, snr, sigma_xy)
+
+
+def ablation(results: dict[str, Any], sensitivity: dict[str, Any]) -> dict[str, Any] | None:
+    """The condition token's contribution: :data:`ABLATION`'s two networks side by side.
+
+    From the split's per-estimator ``results`` (overall and per SNR bin: RMSE, RMSE / CRLB and the ratio
+    of the two networks' RMSEs) and, where the sensitivity subset ran them, the conditioned network with
+    its exact and its zero prior beside the network without the token on the same spots (the paper's
+    "uninformed" reading of the zero prior against the network that never had one). ``None`` when either
+    network was not run.
+    """
+    with_token, without = ABLATION
+    if with_token not in results or without not in results:
+        return None
+    a, b = results[with_token], results[without]
+
+    def pair(x: dict, y: dict) -> dict[str, Any]:
+        ratio = y["rmse_px"] / x["rmse_px"] if x["rmse_px"] else None
+        return {"n": x["n"], "crlb_px": x["crlb_px"],
+                with_token: {"rmse_px": x["rmse_px"], "rmse_over_crlb": x["rmse_over_crlb"]},
+                without: {"rmse_px": y["rmse_px"], "rmse_over_crlb": y["rmse_over_crlb"]},
+                "rmse_ratio_without_over_with": ratio}
+
+    out: dict[str, Any] = {"estimators": list(ABLATION), "overall": pair(a, b),
+                           "by_snr_bin": [pair(x, y) | {"snr_db_lo": x["snr_db_lo"], "snr_db_hi": x["snr_db_hi"]}
+                                          for x, y in zip(a["by_snr_bin"], b["by_snr_bin"])]}
+    sens = sensitivity.get("estimators", {})
+    if with_token in sens and without in sens:
+        out["subset"] = {"n": sensitivity["n"],
+                         f"{with_token} exact prior": sens[with_token]["exact"],
+                         f"{with_token} zero prior": sens[with_token]["zero"],
+                         without: sens[without]["exact"]}
+    return out
 
 
 def _fmt(value: float | None, digits: int) -> str:
@@ -318,6 +360,8 @@ def _jsonable(value: Any) -> Any:
 def _prior_sensitivity(ests: dict, data: dict, sigma_xy: np.ndarray, settings: EvaluationSettings,
                        perturb_priors: Callable, log: Callable[[str], None]) -> dict[str, Any]:
     users = [name for name in ests if name in PRIOR_USERS]
+    if users:
+        users += [name for name in ests if name in PRIOR_REFERENCES]
     if not users:
         return {"estimators": {}, "n": 0, "note": "no estimator that uses priors was run"}
     n = data["windows"].shape[0]

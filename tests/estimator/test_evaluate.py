@@ -38,20 +38,30 @@ def dataset(tmp_path_factory) -> Path:
     return out
 
 
-@pytest.fixture(scope="module")
-def checkpoint(dataset, tmp_path_factory) -> Path:
-    """A tiny conditioned network trained for one epoch on the tiny data set (as ``test_net.py``)."""
+def _tiny_run(dataset: Path, out: Path, condition: bool) -> Path:
+    """A tiny network trained for one epoch on the tiny data set (as ``test_net.py``); its ``best.pt``."""
     import torch
 
     from estimator.net.model import NetConfig
     from estimator.net.train import TrainConfig, train
 
     torch.set_num_threads(1)
-    out = tmp_path_factory.mktemp("run")
     train(TrainConfig(data_dir=str(dataset), out_dir=str(out), net=NetConfig(conv_channels=(4, 4, 8, 8, 8, 8),
-                      head_widths=(16, 8)), epochs=1, batch_size=16, lr=3e-3, warmup_epochs=0.5, threads=1,
-                      progress=False))
+                      head_widths=(16, 8), condition=condition), epochs=1, batch_size=16, lr=3e-3,
+                      warmup_epochs=0.5, threads=1, progress=False))
     return out / "best.pt"
+
+
+@pytest.fixture(scope="module")
+def checkpoint(dataset, tmp_path_factory) -> Path:
+    """A tiny conditioned network."""
+    return _tiny_run(dataset, tmp_path_factory.mktemp("run"), True)
+
+
+@pytest.fixture(scope="module")
+def checkpoint_notoken(dataset, tmp_path_factory) -> Path:
+    """The same tiny network without the condition token (the ablation)."""
+    return _tiny_run(dataset, tmp_path_factory.mktemp("run-notoken"), False)
 
 
 # ---------------------------------------------------------------------------------------------- metrics
@@ -194,15 +204,16 @@ def restore_drjit_threads():
     drjit.set_thread_count(before)
 
 
-def test_evaluate_quick_writes_every_key_for_every_available_estimator(dataset, checkpoint, tmp_path, capsys,
-                                                                        restore_drjit_threads):
+def test_evaluate_quick_writes_every_key_for_every_available_estimator(dataset, checkpoint, checkpoint_notoken,
+                                                                        tmp_path, capsys, restore_drjit_threads):
     out = tmp_path / "bench"
     assert main(["evaluate", "--data", str(dataset), "--split", "test", "--quick", "--conditions-n", "2",
-                 "--set", f"net.checkpoint={checkpoint}", "--threads", "1", "--out", str(out)]) == 0
+                 "--set", f"net.checkpoint={checkpoint}", "--set", f"net-notoken.checkpoint={checkpoint_notoken}",
+                 "--threads", "1", "--out", str(out)]) == 0
     report = json.loads((out / "accuracy-vs-time.json").read_text())
-    available = set(estimator.names()) - set(report["skipped"])
-    assert set(report["estimators"]) == available and "net" in available
-    assert set(report["skipped"]) == {"net-notoken"} and "net-notoken.pt" in report["skipped"]["net-notoken"]
+    available = set(estimator.names())
+    assert set(report["estimators"]) == available and {"net", "net-notoken"} <= available
+    assert report["skipped"] == {}
     n = report["data"]["n"]
     assert n == 12 and report["data"]["split"] == "test" and len(report["data"]["manifest_sha256"]) == 64
     for name, row in report["estimators"].items():
@@ -216,12 +227,22 @@ def test_evaluate_quick_writes_every_key_for_every_available_estimator(dataset, 
     assert report["threads"] == 1 and report["command"].startswith("doublespot evaluate --data")
     assert isinstance(report["below_crlb"], list) and set(report["pareto_front"]) <= available
     sens = report["prior_sensitivity"]["estimators"]
-    assert set(sens) == {"mle", "net"}
+    assert set(sens) == {"mle", "net", "net-notoken"}
     assert all(set(v) == {"exact", "gamma=0.05", "gamma=0.1", "gamma=0.2", "zero"} for v in sens.values())
+    # the network without the condition token cannot depend on the prior: one RMSE in every column
+    assert len({row["rmse_px"] for row in sens["net-notoken"].values()}) == 1
+    assert len({row["rmse_px"] for row in sens["net"].values()}) > 1
+    abl = report["ablation"]
+    assert abl["estimators"] == ["net", "net-notoken"] and len(abl["by_snr_bin"]) == 5
+    assert abl["overall"]["net"]["rmse_px"] == report["estimators"]["net"]["rmse_px"]
+    assert abl["overall"]["rmse_ratio_without_over_with"] == pytest.approx(
+        report["estimators"]["net-notoken"]["rmse_px"] / report["estimators"]["net"]["rmse_px"])
+    assert abl["subset"]["net zero prior"] == sens["net"]["zero"] and abl["subset"]["net-notoken"] == sens["net-notoken"]["exact"]
     conds = report["conditions"]["conditions"]
     assert len(conds) == 18 and all(set(c["estimators"]) == available and c["n"] == 2 for c in conds)
     md = (out / "accuracy-vs-time.md").read_text()
     assert "Reported by the paper, not reproduced here" in md and "Pareto front" in md
+    assert "## The condition token (ablation)" in md
     for stem in ("pareto", "kde", "cdf", "snr"):
         assert (out / f"accuracy-vs-time-{stem}.png").stat().st_size > 1000
     assert "wrote" in capsys.readouterr().out
@@ -254,6 +275,18 @@ def test_evaluate_reports_an_estimator_below_the_bound_loudly(dataset, tmp_path,
     assert all(b["rmse_over_crlb"] == 0.0 < b["threshold"] for b in report["below_crlb"])
     assert "BELOW THE CRAMER-RAO BOUND" in capsys.readouterr().out
     assert "WARNING: results below the Cramer-Rao bound" in (out / "accuracy-vs-time.md").read_text()
+
+
+def test_ablation_needs_both_networks():
+    row = {"n": 4, "rmse_px": 0.5, "crlb_px": 0.25, "rmse_over_crlb": 2.0,
+           "by_snr_bin": [{"snr_db_lo": 5.0, "snr_db_hi": 10.0, "n": 4, "rmse_px": 0.5, "crlb_px": 0.25,
+                           "rmse_over_crlb": 2.0}]}
+    assert runner.ablation({"net": row}, {}) is None
+    worse = {**row, "rmse_px": 1.0, "rmse_over_crlb": 4.0}
+    worse["by_snr_bin"] = [{**row["by_snr_bin"][0], "rmse_px": 1.0, "rmse_over_crlb": 4.0}]
+    both = runner.ablation({"net": row, "net-notoken": worse}, {})
+    assert both["overall"]["rmse_ratio_without_over_with"] == 2.0 and "subset" not in both
+    assert both["by_snr_bin"][0]["net-notoken"] == {"rmse_px": 1.0, "rmse_over_crlb": 4.0}
 
 
 def test_set_overrides_parse_json_values_and_reject_malformed_ones():
