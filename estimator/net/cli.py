@@ -61,4 +61,8 @@ def run(args: argparse.Namespace) -> int:
         f"{result.stop_reason}: {result.epochs_done} epochs, best validation RMSE {result.best_val_rmse_px:.4g} px "
         f"at epoch {result.best_epoch + 1}, {result.wall_s / 60:.1f} min; checkpoints in {result.out_dir}"
     )
+    if result.improved_on_init is False:
+        print(f"doublespot train: WARNING: no epoch beat the --init weights on validation "
+              f"({result.init_val_rmse_px:.4g} px before training): best.pt is worse than the checkpoint it "
+              f"started from; keep that one (or lower --lr)", file=sys.stderr)
     return 0

@@ -120,6 +120,13 @@ class TrainResult:
     best_epoch: int
     best_val_rmse_px: float
     wall_s: float
+    init_val_rmse_px: float | None = None
+    """Validation RMSE of the ``--init`` weights before any step (``None`` without ``--init``)."""
+
+    @property
+    def improved_on_init(self) -> bool | None:
+        """Whether the best epoch beat the initial weights on validation (``None`` without ``--init``)."""
+        return None if self.init_val_rmse_px is None else self.best_val_rmse_px < self.init_val_rmse_px
 
 
 def lr_factor(step: int, warmup_steps: int, total_steps: int, final_ratio: float) -> float:
@@ -285,6 +292,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
     noise_gen = torch.Generator(device=device).manual_seed(config.seed + 2)
 
     start_epoch, best_rmse, best_epoch, bad_epochs, history, wall_before = 0, math.inf, -1, 0, [], 0.0
+    init_val = None
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
@@ -297,10 +305,14 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         start_epoch = state["epoch"] + 1
         best_rmse, best_epoch, bad_epochs = state["best_val_rmse_px"], state["best_epoch"], state["bad_epochs"]
         history, wall_before = list(state["history"]), state["wall_s"]
+        init_val = state.get("init_val_rmse_px")
 
     log_path = out_dir / LOG
-    init_record = {} if init is None else {"init_checkpoint": config.init_checkpoint, "init_sha256": config.init_sha256,
-                                           "init_val_rmse_px": rmse_px(model, val_set)}
+    init_record = {}
+    if init is not None and state is None:
+        init_val = rmse_px(model, val_set)
+        init_record = {"init_checkpoint": config.init_checkpoint, "init_sha256": config.init_sha256,
+                       "init_val_rmse_px": init_val}
     _log(log_path, {
         "event": "resume" if state is not None else "start",
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -387,6 +399,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             "bad_epochs": bad_epochs,
             "history": history,
             "wall_s": record["wall_s"],
+            "init_val_rmse_px": init_val,
             "torch_version": torch.__version__,
         }
         save_checkpoint(checkpoint, out_dir / LAST)
@@ -402,7 +415,11 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             break
 
     wall_s = wall_before + time.perf_counter() - session_start
-    _log(log_path, {"event": "end", "reason": stop_reason, "epochs_done": epoch + 1, "best_epoch": best_epoch,
-                    "best_val_rmse_px": best_rmse, "wall_s": wall_s})
-    return TrainResult(out_dir=out_dir, epochs_done=epoch + 1, stop_reason=stop_reason, best_epoch=best_epoch,
-                       best_val_rmse_px=best_rmse, wall_s=wall_s)
+    result = TrainResult(out_dir=out_dir, epochs_done=epoch + 1, stop_reason=stop_reason, best_epoch=best_epoch,
+                         best_val_rmse_px=best_rmse, wall_s=wall_s, init_val_rmse_px=init_val)
+    end = {"event": "end", "reason": stop_reason, "epochs_done": epoch + 1, "best_epoch": best_epoch,
+           "best_val_rmse_px": best_rmse, "wall_s": wall_s}
+    if init_val is not None:
+        end |= {"init_val_rmse_px": init_val, "improved_on_init": result.improved_on_init}
+    _log(log_path, end)
+    return result

@@ -112,3 +112,18 @@ def test_missing_or_mismatched_init_checkpoint_is_a_clear_error(dataset, init_ch
     with pytest.raises(ValueError, match="TrainConfig.net"):
         train(_config(dataset, tmp_path / "d", init_checkpoint=str(init_checkpoint), net=NetConfig()))
     assert not (tmp_path / "a").exists() and not (tmp_path / "d").exists()
+
+
+def test_end_record_says_whether_the_run_beat_its_init_weights(dataset, init_checkpoint, tmp_path):
+    result = train(_config(dataset, tmp_path / "ft", init_checkpoint=str(init_checkpoint), epochs=2))
+    lines = [json.loads(line) for line in (tmp_path / "ft" / LOG).read_text().splitlines()]
+    start, end = lines[0], lines[-1]
+    assert end["event"] == "end" and end["init_val_rmse_px"] == start["init_val_rmse_px"] == result.init_val_rmse_px
+    assert end["improved_on_init"] is result.improved_on_init
+    assert result.improved_on_init == (result.best_val_rmse_px < result.init_val_rmse_px)
+    # kept through a resume, so the comparison survives an interrupted fine-tuning run
+    state = load_checkpoint(tmp_path / "ft" / "last.pt")
+    assert state["init_val_rmse_px"] == start["init_val_rmse_px"]
+    scratch = train(_config(dataset, tmp_path / "scratch"))
+    assert scratch.init_val_rmse_px is None and scratch.improved_on_init is None
+    assert "improved_on_init" not in json.loads((tmp_path / "scratch" / LOG).read_text().splitlines()[-1])
