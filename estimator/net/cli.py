@@ -16,6 +16,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--condition-noise", type=float, default=0.05,
                         help="gamma of the training prior noise S(1 + gamma eps) (default 0.05)")
     parser.add_argument("--no-condition", action="store_true", help="ablation: no condition token (net-notoken)")
+    parser.add_argument("--no-dropout", action="store_true",
+                        help="train with every dropout rate at 0 (for fine-tuning to sub-0.1 px labels, where the "
+                             "train-mode noise of dropout exceeds the error to remove; docs/finetune.md)")
     parser.add_argument("--seed", type=int, default=0, help="seed of initialisation, dropout, shuffling, noise")
     parser.add_argument("--limit", type=int, default=None, help="use only the first N samples of each split")
     parser.add_argument("--device", default="cpu", help="'cpu' (default) or 'cuda'")
@@ -37,7 +40,8 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig(
         data_dir=args.data,
         out_dir=args.out,
-        net=NetConfig(condition=not args.no_condition),
+        net=NetConfig(condition=not args.no_condition,
+                      **(dict(conv_dropout=0.0, attention_dropout=0.0, head_dropout=0.0) if args.no_dropout else {})),
         epochs=args.epochs,
         batch_size=args.batch,
         lr=args.lr,

@@ -40,6 +40,10 @@ from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisati
 from estimator.net.size import count_parameters
 
 LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "train_log.jsonl", "curves.png"
+
+DROPOUT_FIELDS = ("conv_dropout", "attention_dropout", "head_dropout")
+"""``NetConfig`` fields that hold no weights: a fine-tuning run (``--init``) may set them differently from
+its checkpoint (``--no-dropout``); every other field must match."""
 # Fields that may change when a run is resumed; everything else comes from the checkpoint.
 RUNTIME_FIELDS = ("device", "threads", "max_minutes", "progress")
 
@@ -186,9 +190,11 @@ def initial_state(config: TrainConfig) -> tuple[dict[str, Any], TrainConfig]:
     except ValueError as error:
         raise ValueError(f"TrainConfig.init_checkpoint: {error}") from error
     net = NetConfig.from_dict(state["net_config"])
-    if net != config.net:
+    rates = {k: getattr(config.net, k) for k in DROPOUT_FIELDS}
+    if replace(net, **rates) != config.net:
         raise ValueError(f"TrainConfig.net = {config.net!r}: the init checkpoint {str(path)!r} holds {net!r} "
-                         "(pass --no-condition exactly when it was trained without the condition token)")
+                         "(pass --no-condition exactly when it was trained without the condition token; "
+                         "dropout rates may differ)")
     return state, replace(config, init_sha256=digest)
 
 

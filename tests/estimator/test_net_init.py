@@ -127,3 +127,36 @@ def test_end_record_says_whether_the_run_beat_its_init_weights(dataset, init_che
     scratch = train(_config(dataset, tmp_path / "scratch"))
     assert scratch.init_val_rmse_px is None and scratch.improved_on_init is None
     assert "improved_on_init" not in json.loads((tmp_path / "scratch" / LOG).read_text().splitlines()[-1])
+
+
+def test_fine_tuning_may_change_the_dropout_rates_but_nothing_else(dataset, init_checkpoint, tmp_path):
+    from dataclasses import replace
+
+    no_dropout = replace(TINY, conv_dropout=0.0, attention_dropout=0.0, head_dropout=0.0)
+    train(_config(dataset, tmp_path / "ft", net=no_dropout, init_checkpoint=str(init_checkpoint)))
+    state = load_checkpoint(tmp_path / "ft" / "best.pt")
+    assert state["net_config"]["conv_dropout"] == 0.0 and state["net_config"]["head_dropout"] == 0.0
+    # same weights layout as the init checkpoint: the tensors' names and shapes are unchanged
+    init = load_checkpoint(init_checkpoint)["model"]
+    assert {k: v.shape for k, v in state["model"].items()} == {k: v.shape for k, v in init.items()}
+    with pytest.raises(ValueError, match="TrainConfig.net"):
+        train(_config(dataset, tmp_path / "wider", net=replace(TINY, head_widths=(32, 8)),
+                      init_checkpoint=str(init_checkpoint)))
+
+
+class _Stop(Exception):
+    """Raised by the stand-in of ``train`` once it has seen the configuration."""
+
+
+def test_no_dropout_flag_sets_every_rate_to_zero(monkeypatch, tmp_path):
+    seen = {}
+
+    def record(config, resume=False):
+        seen["config"] = config
+        raise _Stop
+
+    monkeypatch.setattr("estimator.net.train.train", record)
+    with pytest.raises(_Stop):
+        main(["train", "--data", str(tmp_path), "--out", str(tmp_path / "o"), "--no-dropout", "--no-progress"])
+    net = seen["config"].net
+    assert (net.conv_dropout, net.attention_dropout, net.head_dropout) == (0.0, 0.0, 0.0) and net.condition
