@@ -6,11 +6,13 @@
 # 1. training campaigns of both scenes with seeds other than the evaluation sequences' (the scenes' own
 #    sequence.seed), so no training frame is an evaluation frame;
 # 2. doublespot dataset-from-campaign: detected windows in photo-electrons, labels from the truth, split by frame;
-# 3. doublespot train --init estimator/net/checkpoints/net.pt (weights and normalisation of the shipped run);
+# 3. doublespot train --init estimator/net/checkpoints/net.pt (weights and normalisation of the shipped run)
+#    --no-dropout at lr 1e-5 (docs/finetune.md says why);
 # 4. the evaluation sequences with `doublespot spacing` (the shipped network, "before"), then the fine-tuned
-#    network on the same frames with the same perturbed-1% priors ("after", `--option net.checkpoint=...`).
-# Outputs in out/finetune/: train-*/ (campaigns), dataset/, run/ (checkpoints, log, curves), eval/ (evaluation
-# campaigns), before/spacing.json, after/spacing.json.
+#    network on the same frames with the same perturbed-1% priors ("after", `--option net.checkpoint=...`);
+# 5. scripts/finetune_report.py: docs/benchmarks/finetune-bench.{json,md}.
+# Outputs in out/finetune/: train-*/ (campaigns), dataset/, run/ (checkpoints, log, curves), before/spacing.json,
+# after/spacing.json; the evaluation campaigns in out/spacing/<scene name> (shared with `doublespot spacing`).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 . scripts/setup.sh
@@ -18,6 +20,7 @@ train_frames="${1:-1000}"
 eval_frames="${2:-}"
 shift 2 || shift $# || true
 work=out/finetune
+eval_work=out/spacing   # where `doublespot spacing` renders the scenes' sequences by default: rendered once for both
 init=estimator/net/checkpoints/net.pt
 scenes=(scenes/wedge-49px.toml scenes/wedge-115px.toml)
 train_seeds=(49001 115001)
@@ -38,27 +41,18 @@ done
 
 resume=()
 [ -f "$work/run/last.pt" ] && resume=(--resume)
-doublespot train --data "$work/dataset" --out "$work/run" --init "$init" --epochs 10 --lr 1e-4 \
-    --warmup-epochs 0 --patience 3 --threads 2 --no-progress "${resume[@]}" "$@"
+doublespot train --data "$work/dataset" --out "$work/run" --init "$init" --epochs 10 --lr 1e-5 \
+    --warmup-epochs 1 --patience 4 --no-dropout --threads 2 --no-progress "${resume[@]}" "$@"
 
 frames=()
 [ -n "$eval_frames" ] && frames=(--frames "$eval_frames")
-doublespot spacing "${scenes[@]}" "${frames[@]}" --estimators cog,gfit,net --work "$work/eval" \
+doublespot spacing "${scenes[@]}" "${frames[@]}" --estimators cog,gfit,mle,net --work "$eval_work" \
     --out "$work/before" --no-figures --quiet
 
-# "After": the fine-tuned checkpoint on the same frames (the campaigns in $work/eval are resumed, not
+# "After": the fine-tuned checkpoint on the same frames (the campaigns in $eval_work are resumed, not
 # re-rendered) with the same perturbed-1% priors (the prior generator depends on --seed and the scene's
 # position only), so both networks see the same windows.
-doublespot spacing "${scenes[@]}" "${frames[@]}" --estimators cog,gfit,net --work "$work/eval" \
+doublespot spacing "${scenes[@]}" "${frames[@]}" --estimators net --work "$eval_work" \
     --option "net.checkpoint=$work/run/best.pt" --out "$work/after" --no-figures --quiet
 
-python - "$work" <<'EOF'
-import json, sys
-work = sys.argv[1]
-before = json.load(open(f"{work}/before/spacing.json"))["bench"]
-after = json.load(open(f"{work}/after/spacing.json"))["bench"]
-print(f"{'sequence':<14}{'net SD before':>15}{'after':>10}{'RMSE before':>14}{'after':>10}  px")
-for name, seq in after.items():
-    b, a = before[name]["estimators"]["net"], seq["estimators"]["net"]
-    print(f"{name:<14}{b['sd_px']:>15.4f}{a['sd_px']:>10.4f}{b['rmse_px']:>14.4f}{a['rmse_px']:>10.4f}")
-EOF
+python scripts/finetune_report.py "$work" --out docs/benchmarks

@@ -211,3 +211,44 @@ def test_a_campaign_of_another_scene_version_is_refused(campaign, tmp_path):
         find_scene(campaign, SCENE, ["laser.signal_e=1e6"])
     assert main(["spacing", str(campaign), "--scene", str(SCENE), "--set", "laser.signal_e=1e6",
                  "--out", str(tmp_path), "--no-figures"]) == 2
+
+
+def test_finetune_report_puts_before_and_after_side_by_side(campaign, tmp_path):
+    """scripts/finetune_report.py on a work folder laid out as scripts/finetune_bench.sh leaves it."""
+    import importlib.util
+
+    if not net_buildable():
+        pytest.skip("no shipped net checkpoint")
+    from estimator.net.estimator import DEFAULT_CHECKPOINTS
+
+    spec = importlib.util.spec_from_file_location("finetune_report", SCENE.parents[1] / "scripts" / "finetune_report.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    work = tmp_path / "work"
+    common = ["spacing", str(campaign), "--scene", str(SCENE), "--no-figures"]
+    assert main([*common, "--estimators", "cog,net", "--out", str(work / "before")]) == 0
+    with pytest.raises(FileNotFoundError, match="after: .*missing"):
+        module.build(work)
+    assert main([*common, "--estimators", "net", "--option", f"net.checkpoint={DEFAULT_CHECKPOINTS['net']}",
+                 "--out", str(work / "after")]) == 0
+    (work / "run").mkdir()
+    log = [{"event": "start", "init_checkpoint": "net.pt", "init_val_rmse_px": 0.05, "device": "cpu",
+            "config": {"lr": 1e-5, "epochs": 3, "warmup_epochs": 1, "patience": 2}},
+           {"event": "epoch", "epoch": 0, "val_rmse_px": 0.04}, {"event": "epoch", "epoch": 1, "val_rmse_px": 0.03},
+           {"event": "end", "reason": "epochs", "wall_s": 60.0}]
+    (work / "run" / "train_log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in log))
+    (work / "dataset").mkdir()
+    (work / "dataset" / "manifest.json").write_text(json.dumps(
+        {"n": 6, "split_sizes": {"train": 4, "val": 2}, "campaigns": [{"scene_name": "wedge-49px", "seed": 1,
+                                                                      "frames_used": 3}]}))
+    report = module.build(work)
+    seq = report["sequences"]["wedge-49px"]
+    before = json.loads((work / "before" / "spacing.json").read_text())["bench"]["wedge-49px"]["estimators"]
+    # the same checkpoint before and after: identical numbers, and the other estimators carried over
+    assert seq["net_before"] == seq["net_after"] and seq["net_before"]["sd_px"] == before["net"]["sd_px"]
+    assert set(seq["others_before"]) == {"cog"} and seq["n_frames"] == 3
+    assert report["training"]["best_val_rmse_px"] == 0.03 and report["training"]["best_epoch"] == 2
+    md = module.markdown(report)
+    assert "net (fine-tuned)" in md and "0.0500 px before" in md
+    assert module.main([str(work), "--out", str(tmp_path / "docs")]) == 0
+    assert json.loads((tmp_path / "docs" / "finetune-bench.json").read_text())["sequences"] == report["sequences"]
