@@ -4,7 +4,8 @@
 
 writes the inference checkpoint (``best.pt`` without optimizer/scheduler/RNG states), the run's training
 log and curves beside it (``net.train_log.jsonl``, ``net.curves.png``; with ``--previous-run`` also the
-earlier stages' as ``net.stage1.*``) and ``net.json``: the command(s) that trained it, the data set's
+earlier stages' as ``net.stage1.*``, and with ``--previous-command`` their commands) and ``net.json``: the
+command(s) that trained it, the data set's
 manifest hash, the best epoch and its validation RMSE.
 """
 from __future__ import annotations
@@ -25,9 +26,14 @@ def main(argv=None) -> int:
     parser.add_argument("--previous-run", action="append", default=[],
                         help="an earlier stage the run was initialised from (--init): its log and curves are "
                              "kept too, as NAME.stage1.*, NAME.stage2.*, ... (repeatable, in order)")
+    parser.add_argument("--previous-command", action="append", default=[],
+                        help="the command line of each --previous-run, in the same order (repeatable)")
     parser.add_argument("--data-command", default="scripts/dataset_summary.sh data/ds50k",
                         help="the command that made its data set")
     args = parser.parse_args(argv)
+    if args.previous_command and len(args.previous_command) != len(args.previous_run):
+        parser.error(f"--previous-command: {len(args.previous_command)} given for {len(args.previous_run)} "
+                     "--previous-run; give one per earlier stage, in order")
     run, dest = Path(args.run), Path(args.destination)
     dest.parent.mkdir(parents=True, exist_ok=True)
     state = release_checkpoint(run / "best.pt", dest)
@@ -41,6 +47,7 @@ def main(argv=None) -> int:
         "checkpoint": dest.name,
         "train_command": args.command,
         "previous_stages": [str(p) for p in args.previous_run],
+        "previous_stage_commands": list(args.previous_command),
         "data_command": args.data_command,
         "manifest_hash": state["manifest_hash"],
         "best_epoch": state["best_epoch"],

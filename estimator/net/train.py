@@ -204,7 +204,7 @@ def _device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _write_curves(history: list[dict[str, Any]], path: Path) -> None:
+def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = True) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -214,7 +214,7 @@ def _write_curves(history: list[dict[str, Any]], path: Path) -> None:
     fig, (ax_loss, ax_rmse) = plt.subplots(1, 2, figsize=(10, 4))
     ax_loss.semilogy(epochs, [h["train_loss"] for h in history], "o-")
     ax_loss.set(xlabel="epoch", ylabel="training loss (MSE / bias_scale^2)", title="Loss (eq. 5)")
-    ax_rmse.semilogy(epochs, [h["train_rmse_px"] for h in history], "o-", label="train (dropout on)")
+    ax_rmse.semilogy(epochs, [h["train_rmse_px"] for h in history], "o-", label="train (dropout on)" if dropout else "train")
     ax_rmse.semilogy(epochs, [h["val_rmse_px"] for h in history], "s-", label="validation")
     ax_rmse.set(xlabel="epoch", ylabel="bias RMSE (px)", title="RMSE of the predicted CoG bias")
     ax_rmse.legend()
@@ -412,7 +412,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         if improved:
             save_checkpoint(checkpoint, out_dir / BEST)
         _log(log_path, record)
-        _write_curves(history, out_dir / CURVES)
+        _write_curves(history, out_dir / CURVES, any(getattr(config.net, k) > 0 for k in DROPOUT_FIELDS))
         if config.progress:
             tqdm.write(f"epoch {epoch + 1}: loss {record['train_loss']:.4g}, val RMSE {val_rmse:.4g} px "
                        f"(best {best_rmse:.4g} at {best_epoch + 1}), {last_epoch_s:.0f} s")
