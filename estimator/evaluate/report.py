@@ -120,8 +120,9 @@ def _ablation_table(report: dict) -> list[str]:
     if not abl:
         return []
     with_token, without = abl["estimators"]
-    rows = [f"`{with_token}` (conditioned on the exact Seidel prior) against `{without}`, the same network and "
-            "training recipe without the condition token, on the same spots. RMSE in px (RMSE / CRLB); the last "
+    rows = [f"`{with_token}` (conditioned on the exact Seidel prior) against `{without}`, the same architecture "
+            "without the condition token trained on the same data (training records: docs/network.md), on the "
+            "same spots. RMSE in px (RMSE / CRLB); the last "
             "column is the RMSE without the token over the RMSE with it.", "",
             f"| SNR dB | n | CRLB | {with_token} | {without} | ratio |", "|---|---|---|---|---|---|"]
     for b in [*abl["by_snr_bin"], {**abl["overall"], "snr_db_lo": None}]:
