@@ -57,7 +57,7 @@ def build(work: Path) -> dict:
         "commands": {"before": before["command"], "after": after["command"]},
         "machine": before.get("machine"),
         "dataset": {"n": manifest.get("n"), "split_sizes": manifest.get("split_sizes"),
-                    "campaigns": [{k: c.get(k) for k in ("scene_name", "seed", "frames_used")}
+                    "campaigns": [{k: c.get(k) for k in ("scene_name", "seed", "n_frames", "n_used")}
                                   for c in manifest.get("campaigns", [])]},
         "training": {"init_checkpoint": start.get("init_checkpoint"), "config": start.get("config"),
                      "init_val_rmse_px": start.get("init_val_rmse_px"),
@@ -79,8 +79,9 @@ def markdown(report: dict) -> str:
         "(docs/finetune.md). Before: the shipped `estimator/net/checkpoints/net.pt`; after: the fine-tuned "
         "`best.pt`, on the same evaluation frames with the same perturbed priors.",
         "",
-        f"- Training windows: {report['dataset']['n']} ({report['dataset']['split_sizes']}) from "
-        + ", ".join(f"{c['scene_name']} seed {c['seed']} ({c['frames_used']} frames)"
+        f"- Training windows: {report['dataset']['n']} ("
+        + ", ".join(f"{k} {v}" for k, v in (report["dataset"]["split_sizes"] or {}).items()) + ") from "
+        + ", ".join(f"{c['scene_name']} seed {c['seed']} ({c['n_used']} of {c['n_frames']} frames)"
                     for c in report["dataset"]["campaigns"]) + " (seeds other than the evaluation sequences').",
         f"- Fine-tuning: `--init {t['init_checkpoint']}`, lr {cfg.get('lr')}, warm-up {cfg.get('warmup_epochs')} "
         f"epochs, {cfg.get('epochs')} epochs planned, patience {cfg.get('patience')}; stopped ({t['stop_reason']}) "

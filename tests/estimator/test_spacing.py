@@ -240,7 +240,7 @@ def test_finetune_report_puts_before_and_after_side_by_side(campaign, tmp_path):
     (work / "dataset").mkdir()
     (work / "dataset" / "manifest.json").write_text(json.dumps(
         {"n": 6, "split_sizes": {"train": 4, "val": 2}, "campaigns": [{"scene_name": "wedge-49px", "seed": 1,
-                                                                      "frames_used": 3}]}))
+                                                                      "n_frames": 3, "n_used": 3}]}))
     report = module.build(work)
     seq = report["sequences"]["wedge-49px"]
     before = json.loads((work / "before" / "spacing.json").read_text())["bench"]["wedge-49px"]["estimators"]
@@ -249,6 +249,6 @@ def test_finetune_report_puts_before_and_after_side_by_side(campaign, tmp_path):
     assert set(seq["others_before"]) == {"cog"} and seq["n_frames"] == 3
     assert report["training"]["best_val_rmse_px"] == 0.03 and report["training"]["best_epoch"] == 2
     md = module.markdown(report)
-    assert "net (fine-tuned)" in md and "0.0500 px before" in md
+    assert "net (fine-tuned)" in md and "0.0500 px before" in md and "wedge-49px seed 1 (3 of 3 frames)" in md
     assert module.main([str(work), "--out", str(tmp_path / "docs")]) == 0
     assert json.loads((tmp_path / "docs" / "finetune-bench.json").read_text())["sequences"] == report["sequences"]
