@@ -6,8 +6,9 @@
 For each condition and seed: ``n`` spots drawn by the rule of ``doublespot evaluate``'s condition table
 (:func:`estimator.evaluate.conditions.render_conditions` over all 18 conditions, so a condition's spots do
 not depend on which others are chosen; with the report's seed 1000 and n = 200 they are the report's
-spots), the MLE with the exact prior, and RMSE / CRLB beside the per-spot statistic ``z = sqrt(mean((e / sigma)^2))`` over both
-axes, which the low-SNR spots dominate less; overall and split at 20 dB. Prints a table; writes nothing.
+spots), the MLE with the exact prior, and RMSE / CRLB beside the per-spot statistic
+``z = sqrt(mean((e / sigma)^2))`` over both axes, which the low-SNR spots dominate less; overall and split
+at 20 dB. Prints a table; writes nothing.
 """
 from __future__ import annotations
 

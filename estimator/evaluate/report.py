@@ -129,7 +129,8 @@ def _ablation_table(report: dict) -> list[str]:
         where = "all" if b["snr_db_lo"] is None else f"{b['snr_db_lo']:g}-{b['snr_db_hi']:g}"
         x, y = b[with_token], b[without]
         rows.append(f"| {where} | {b['n']} | {_f(b['crlb_px'])} | {_f(x['rmse_px'])} ({_f(x['rmse_over_crlb'], 2)}) "
-                    f"| {_f(y['rmse_px'])} ({_f(y['rmse_over_crlb'], 2)}) | {_f(b['rmse_ratio_without_over_with'], 2)} |")
+                    f"| {_f(y['rmse_px'])} ({_f(y['rmse_over_crlb'], 2)}) "
+                    f"| {_f(b['rmse_ratio_without_over_with'], 2)} |")
     sub = abl.get("subset")
     if sub:
         cells = [(k, v) for k, v in sub.items() if k != "n"]

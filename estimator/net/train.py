@@ -44,6 +44,7 @@ LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "train_log.jsonl", "curves.png"
 DROPOUT_FIELDS = ("conv_dropout", "attention_dropout", "head_dropout")
 """``NetConfig`` fields that hold no weights: a fine-tuning run (``--init``) may set them differently from
 its checkpoint (``--no-dropout``); every other field must match."""
+
 # Fields that may change when a run is resumed; everything else comes from the checkpoint.
 RUNTIME_FIELDS = ("device", "threads", "max_minutes", "progress")
 
@@ -214,7 +215,8 @@ def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = Tru
     fig, (ax_loss, ax_rmse) = plt.subplots(1, 2, figsize=(10, 4))
     ax_loss.semilogy(epochs, [h["train_loss"] for h in history], "o-")
     ax_loss.set(xlabel="epoch", ylabel="training loss (MSE / bias_scale^2)", title="Loss (eq. 5)")
-    ax_rmse.semilogy(epochs, [h["train_rmse_px"] for h in history], "o-", label="train (dropout on)" if dropout else "train")
+    train_label = "train (dropout on)" if dropout else "train"
+    ax_rmse.semilogy(epochs, [h["train_rmse_px"] for h in history], "o-", label=train_label)
     ax_rmse.semilogy(epochs, [h["val_rmse_px"] for h in history], "s-", label="validation")
     ax_rmse.set(xlabel="epoch", ylabel="bias RMSE (px)", title="RMSE of the predicted CoG bias")
     ax_rmse.legend()

@@ -237,7 +237,8 @@ def test_evaluate_quick_writes_every_key_for_every_available_estimator(dataset, 
     assert abl["overall"]["net"]["rmse_px"] == report["estimators"]["net"]["rmse_px"]
     assert abl["overall"]["rmse_ratio_without_over_with"] == pytest.approx(
         report["estimators"]["net-notoken"]["rmse_px"] / report["estimators"]["net"]["rmse_px"])
-    assert abl["subset"]["net zero prior"] == sens["net"]["zero"] and abl["subset"]["net-notoken"] == sens["net-notoken"]["exact"]
+    assert abl["subset"]["net zero prior"] == sens["net"]["zero"]
+    assert abl["subset"]["net-notoken"] == sens["net-notoken"]["exact"]
     conds = report["conditions"]["conditions"]
     assert len(conds) == 18 and all(set(c["estimators"]) == available and c["n"] == 2 for c in conds)
     md = (out / "accuracy-vs-time.md").read_text()

@@ -221,7 +221,8 @@ def test_finetune_report_puts_before_and_after_side_by_side(campaign, tmp_path):
         pytest.skip("no shipped net checkpoint")
     from estimator.net.estimator import DEFAULT_CHECKPOINTS
 
-    spec = importlib.util.spec_from_file_location("finetune_report", SCENE.parents[1] / "scripts" / "finetune_report.py")
+    script = SCENE.parents[1] / "scripts" / "finetune_report.py"
+    spec = importlib.util.spec_from_file_location("finetune_report", script)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     work = tmp_path / "work"
