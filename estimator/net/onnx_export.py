@@ -40,6 +40,7 @@ import torch
 
 from estimator.net.checkpoint import load_checkpoint, model_from_checkpoint
 from estimator.net.model import N_SEIDEL, WINDOW_PX, AberrationConditionedNet
+from estimator.net.predict import check_inputs
 
 __all__ = [
     "ONNX_OPSET", "OPSET_RANGE", "PARITY_ATOL_PX", "PARITY_RTOL", "PAPER_EDGE_PROJECTION", "METADATA_PREFIX",
@@ -161,16 +162,6 @@ def export_checkpoint(checkpoint: str | Path, path: str | Path, opset: int = ONN
     return export_onnx(model_from_checkpoint(state), path, opset=opset, metadata=meta)
 
 
-def _check_inputs(windows: Any, priors: Any) -> tuple[np.ndarray, np.ndarray]:
-    windows = np.asarray(windows)
-    priors = np.asarray(priors, dtype=np.float64)
-    if windows.ndim != 3 or windows.shape[1:] != (WINDOW_PX, WINDOW_PX):
-        raise ValueError(f"windows shape {windows.shape}: expected (B, {WINDOW_PX}, {WINDOW_PX})")
-    if priors.shape != (windows.shape[0], N_SEIDEL):
-        raise ValueError(f"priors shape {priors.shape}: expected ({windows.shape[0]}, {N_SEIDEL})")
-    return windows, priors
-
-
 def _session(path: str | Path, threads: int):
     import onnxruntime as ort
 
@@ -224,7 +215,7 @@ class OnnxPredictor:
     def predict_bias(self, windows: np.ndarray, priors: np.ndarray) -> np.ndarray:
         """Predicted CoG bias (dx, dy), float64 (B, 2) px, for windows (B, 32, 32) in photo-electrons
         ([row, col]) and Seidel priors (B, 5) rad (unused by a ``net-notoken`` export)."""
-        windows, priors = _check_inputs(windows, priors)
+        windows, priors = check_inputs(windows, priors)
         out = np.empty((windows.shape[0], 2), dtype=np.float64)
         for start in range(0, windows.shape[0], self.batch_size):
             stop = start + self.batch_size
@@ -244,7 +235,7 @@ class OnnxPredictor:
 @torch.no_grad()
 def torch_bias(model: AberrationConditionedNet, windows: np.ndarray, priors: np.ndarray) -> np.ndarray:
     """The PyTorch reference: ``model`` (a copy) in eval mode on the CPU, float32, returned as float64."""
-    windows, priors = _check_inputs(windows, priors)
+    windows, priors = check_inputs(windows, priors)
     net = copy.deepcopy(model).to("cpu").eval()
     w = torch.as_tensor(windows, dtype=torch.float32)
     s = torch.as_tensor(priors, dtype=torch.float32)

@@ -2,12 +2,26 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from estimator.net.checkpoint import load_checkpoint, model_from_checkpoint
 from estimator.net.model import N_SEIDEL, WINDOW_PX
+
+
+def check_inputs(windows: Any, priors: Any) -> tuple[np.ndarray, np.ndarray]:
+    """``windows`` as an array of shape ``(B, 32, 32)`` and ``priors`` as float64 ``(B, 5)``, or
+    ``ValueError`` naming the shape found and the one expected (the network's inputs, for PyTorch and
+    onnxruntime alike)."""
+    windows = np.asarray(windows)
+    priors = np.asarray(priors, dtype=np.float64)
+    if windows.ndim != 3 or windows.shape[1:] != (WINDOW_PX, WINDOW_PX):
+        raise ValueError(f"windows shape {windows.shape}: expected (B, {WINDOW_PX}, {WINDOW_PX})")
+    if priors.shape != (windows.shape[0], N_SEIDEL):
+        raise ValueError(f"priors shape {priors.shape}: expected ({windows.shape[0]}, {N_SEIDEL})")
+    return windows, priors
 
 
 class NetPredictor:
@@ -50,12 +64,7 @@ class NetPredictor:
         """Predicted CoG bias (dx, dy) in pixels, float64 (B, 2), for windows (B, 32, 32) in photo-electrons
         ([row, col]) and Seidel priors (B, 5) in radians (ignored by a network trained without the
         condition token)."""
-        windows = np.asarray(windows)
-        priors = np.asarray(priors, dtype=np.float64)
-        if windows.ndim != 3 or windows.shape[1:] != (WINDOW_PX, WINDOW_PX):
-            raise ValueError(f"windows shape {windows.shape}: expected (B, {WINDOW_PX}, {WINDOW_PX})")
-        if priors.shape != (windows.shape[0], N_SEIDEL):
-            raise ValueError(f"priors shape {priors.shape}: expected ({windows.shape[0]}, {N_SEIDEL})")
+        windows, priors = check_inputs(windows, priors)
         out = np.empty((windows.shape[0], 2), dtype=np.float64)
         for start in range(0, windows.shape[0], self.batch_size):
             stop = start + self.batch_size
