@@ -85,6 +85,14 @@ class Flag(enum.IntFlag):
     INVALID
         The estimator produced a non-finite value; the window centre is returned instead. This is a
         guard: no estimator of this package is known to raise it.
+    OUT_OF_RANGE
+        The window or its prior lies outside the range a learned estimator was trained on (its
+        documented training range: Seidel coefficients, signal, background and noise levels); the
+        estimate is returned but is an extrapolation.
+    TRUNCATED
+        A model-based estimator's fitted spot keeps too little of its light inside the window (the
+        threshold is the estimator's own, documented with it): the fit rests on the spot's wings and
+        its uncertainty cannot be trusted.
     """
 
     OK = 0
@@ -93,6 +101,8 @@ class Flag(enum.IntFlag):
     NOT_CONVERGED = 4
     OUTSIDE_WINDOW = 8
     INVALID = 16
+    OUT_OF_RANGE = 32
+    TRUNCATED = 64
 
 
 @dataclasses.dataclass(frozen=True)

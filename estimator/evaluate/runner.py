@@ -49,7 +49,7 @@ ABLATION: tuple[str, str] = ("net", "net-notoken")
 GAMMAS: tuple[float, ...] = (0.05, 0.1, 0.2)
 """Relative prior perturbations of the sensitivity table (paper eq. 8)."""
 
-_FLAG_NAMES = ("NO_SIGNAL", "FALLBACK", "NOT_CONVERGED", "OUTSIDE_WINDOW", "INVALID")
+_FLAG_NAMES = ("NO_SIGNAL", "FALLBACK", "NOT_CONVERGED", "OUTSIDE_WINDOW", "INVALID", "OUT_OF_RANGE", "TRUNCATED")
 
 
 @dataclasses.dataclass(frozen=True)
