@@ -196,16 +196,26 @@ class MaximumLikelihood(Estimator):
 
     @classmethod
     def from_dataset_config(cls, config: dict, **options: Any) -> "MaximumLikelihood":
-        """The estimator matching a data set's manifest ``config`` (optics, numerics, read noise), gain 1."""
+        """The estimator matching a data set's manifest ``config`` (optics, numerics, read noise), gain 1.
+
+        With an ADC (``adc``) the read noise is the effective ``sqrt(sigma_r^2 + g^2 / 12)``. A set that
+        draws a read noise per spot (``read_noise_e_range``) raises ``NotImplementedError``: the fit
+        models one read noise for every window of a batch."""
+        from simulator.dataset.config import effective_read_noise
         from simulator.optics import Numerics
 
+        if config.get("read_noise_e_range") is not None:
+            raise NotImplementedError(
+                f"{cls.name}: the data set draws a read noise per spot (read_noise_e_range "
+                f"{config['read_noise_e_range']}); the fit models one read noise for every window")
+        adc = None if config.get("adc") is None else tuple(config["adc"])
         return cls(
             pixels_per_lambda_f_over_d=float(config["pixels_per_lambda_f_over_d"]),
             w0_over_r=float(config["w0_over_r"]),
             window=int(config["window"]),
             stop=bool(config["stop"]),
             numerics=Numerics(**config["numerics"]),
-            read_noise_e=float(config["read_noise_e"]),
+            read_noise_e=float(effective_read_noise(float(config["read_noise_e"]), adc)),
             **options,
         )
 

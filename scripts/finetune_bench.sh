@@ -6,7 +6,7 @@
 # 1. training campaigns of both scenes with seeds other than the evaluation sequences' (the scenes' own
 #    sequence.seed), so no training frame is an evaluation frame;
 # 2. doublespot dataset-from-campaign: detected windows in photo-electrons, labels from the truth, split by frame;
-# 3. doublespot train --init estimator/net/checkpoints/net.pt (weights and normalisation of the shipped run)
+# 3. doublespot train --init estimator/net/checkpoints/net-paper.pt (weights and normalisation of the shipped run)
 #    --no-dropout at lr 1e-5 (docs/finetune.md says why);
 # 4. the evaluation sequences with `doublespot spacing` (the shipped network, "before"), then the fine-tuned
 #    network on the same frames with the same perturbed-1% priors ("after", `--option net.checkpoint=...`);
@@ -21,7 +21,7 @@ eval_frames="${2:-}"
 shift 2 || shift $# || true
 work=out/finetune
 eval_work=out/spacing   # where `doublespot spacing` renders the scenes' sequences by default: rendered once for both
-init=estimator/net/checkpoints/net.pt
+init=estimator/net/checkpoints/net-paper.pt
 scenes=(scenes/wedge-49px.toml scenes/wedge-115px.toml)
 train_seeds=(49001 115001)
 [ -f "$init" ] || { echo "no $init: train the network first (docs/network.md)" >&2; exit 1; }

@@ -76,7 +76,7 @@ def markdown(report: dict) -> str:
         "# Fine-tuning the network on rendered bench frames",
         "",
         f"Made by `scripts/finetune_bench.sh` then `python scripts/finetune_report.py {report['work']}` "
-        "(docs/finetune.md). Before: the shipped `estimator/net/checkpoints/net.pt`; after: the fine-tuned "
+        "(docs/finetune.md). Before: the shipped `estimator/net/checkpoints/net-paper.pt`; after: the fine-tuned "
         "`best.pt`, on the same evaluation frames with the same perturbed priors.",
         "",
         f"- Training windows: {report['dataset']['n']} ("

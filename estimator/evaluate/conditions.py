@@ -68,13 +68,8 @@ CONDITIONS: tuple[AberrationCondition, ...] = (
 def dataset_config(config: dict) -> Any:
     """:class:`simulator.dataset.DatasetConfig` from a manifest's ``config`` dict (``DatasetConfig.to_dict``)."""
     from simulator.dataset import DatasetConfig
-    from simulator.optics import Numerics
 
-    values = dict(config)
-    values["numerics"] = Numerics(**values["numerics"])
-    values["split_fractions"] = tuple(values["split_fractions"])
-    values["snr_db_range"] = tuple(values["snr_db_range"])
-    return DatasetConfig(**values)
+    return DatasetConfig.from_dict(config)
 
 
 class _FixedSeidel:

@@ -197,3 +197,21 @@ def pareto_front(points: dict[str, tuple[float, float]]) -> list[str]:
         if not dominated:
             front.append(name)
     return sorted(front, key=lambda k: (finite[k][1], finite[k][0]))
+
+
+def coverage_1sigma(err_xy: Any, est_sigma_xy: Any) -> float | None:
+    """Fraction of per-axis errors within the estimator's own one-sigma, ``|e_k| <= sigma_k`` over both
+    axes of every spot (0.683 for calibrated Gaussian errors); ``None`` for no spots. Spots whose sigma is
+    infinite (no signal) count as covered: they claim nothing."""
+    err, sig = _check_errors(err_xy, est_sigma_xy)
+    if err.size == 0:
+        return None
+    return float(np.mean(np.abs(err) <= sig))
+
+
+def snr_edges_for(snr_hi_db: float) -> tuple[float, ...]:
+    """The SNR bin edges of a data set drawn up to ``snr_hi_db``: :data:`SNR_EDGES_DB` (5 dB bins, 5-30 dB),
+    plus one bin from 30 dB to ``snr_hi_db`` for an extended set (e.g. 30-45 dB)."""
+    if snr_hi_db > SNR_EDGES_DB[-1]:
+        return SNR_EDGES_DB + (float(snr_hi_db),)
+    return SNR_EDGES_DB

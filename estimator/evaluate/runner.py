@@ -36,15 +36,16 @@ from estimator.evaluate.timing import machine_info, set_threads, single_spot_rat
 __all__ = ["ABLATION", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "PRIOR_USERS", "GAMMAS",
            "ablation", "build_estimators", "evaluate"]
 
-PRIOR_USERS: tuple[str, ...] = ("mle", "net")
+PRIOR_USERS: tuple[str, ...] = ("mle", "net", "net-paper")
 """Estimators whose answer depends on the Seidel prior (``net-notoken`` ignores it by construction)."""
 
 PRIOR_REFERENCES: tuple[str, ...] = ("net-notoken",)
 """Estimators run through the prior-sensitivity table as references although they take no prior: the
 network trained without the condition token must give the same row in every column."""
 
-ABLATION: tuple[str, str] = ("net", "net-notoken")
-"""The conditioned network and the same network trained without the condition token (the real ablation)."""
+ABLATION: tuple[str, str] = ("net-paper", "net-notoken")
+"""The conditioned network and the same network trained without the condition token (the real ablation):
+the shipped ``net-notoken`` is the paper's design without the token, so it is paired with ``net-paper``."""
 
 GAMMAS: tuple[float, ...] = (0.05, 0.1, 0.2)
 """Relative prior perturbations of the sensitivity table (paper eq. 8)."""
@@ -173,7 +174,11 @@ def build_estimators(names: list[str] | tuple[str, ...] | None, config: dict, op
             continue
         factory = getattr(type(est), "from_dataset_config", None)
         if factory is not None:
-            est = factory(config, **opts)
+            try:
+                est = factory(config, **opts)
+            except NotImplementedError as err:  # the estimator cannot model this data set's noise
+                skipped[name] = str(err)
+                continue
         built[name] = est
     return built, skipped
 
@@ -204,9 +209,18 @@ def _bound(data: dict[str, np.ndarray], model: Any, chunk: int = 1000) -> np.nda
     return out
 
 
-def _accuracy(err: np.ndarray, sigma_xy: np.ndarray, snr_db: np.ndarray) -> dict[str, Any]:
+def _accuracy(err: np.ndarray, sigma_xy: np.ndarray, snr_db: np.ndarray,
+              est_sigma: np.ndarray | None = None, edges: tuple[float, ...] = metrics.SNR_EDGES_DB) -> dict[str, Any]:
+    """Overall and per-SNR-bin statistics; with the estimator's own ``est_sigma`` also ``coverage_1sigma``
+    (overall, and in every bin row)."""
     overall = metrics.error_summary(err, sigma_xy)
-    return {**overall, "by_snr_bin": metrics.by_snr_bin(err, sigma_xy, snr_db)}
+    bins = metrics.by_snr_bin(err, sigma_xy, snr_db, edges)
+    if est_sigma is not None:
+        overall["coverage_1sigma"] = metrics.coverage_1sigma(err, est_sigma)
+        idx = metrics.snr_bin_index(snr_db, edges)
+        for k, row in enumerate(bins):
+            row["coverage_1sigma"] = metrics.coverage_1sigma(err[idx == k], est_sigma[idx == k])
+    return {**overall, "by_snr_bin": bins}
 
 
 def evaluate(settings: EvaluationSettings, command: str = "",
@@ -226,23 +240,24 @@ def evaluate(settings: EvaluationSettings, command: str = "",
     from estimator.evaluate.conditions import CONDITIONS, dataset_config, render_conditions
     from simulator.dataset import load_split
     from simulator.dataset.generate import spot_model
+    from simulator.dataset.manifest import read_manifest
 
     t_start = time.perf_counter()
     set_threads(settings.threads)
     directory = Path(settings.data_dir)
+    manifest = read_manifest(directory)  # a data set folder whose generation finished
     manifest_path = directory / "manifest.json"
-    if not manifest_path.is_file():
-        raise ValueError(f"data_dir: {str(directory)!r} holds no manifest.json (make one with `doublespot dataset`)")
     manifest_bytes = manifest_path.read_bytes()
-    manifest = json.loads(manifest_bytes)
     if "config" not in manifest:
         raise ValueError(f"data_dir: {str(manifest_path)!r} has no 'config' (spot model and noise settings)")
     config = manifest["config"]
     ds_config = dataset_config(config)
     model = spot_model(ds_config)
     load0 = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
+    # Names and options first: an unknown estimator or a bad option is reported before any long work.
+    ests, skipped = build_estimators(settings.estimators, config, settings.options)
 
-    full = load_split(directory, settings.split)
+    full = load_split(directory, settings.split)  # only the manifest's shards, each checked by sha256
     n_split = full["windows"].shape[0]
     keep = _subset(n_split, settings.quick_n, np.random.default_rng([settings.seed, 1])) if settings.quick \
         else np.arange(n_split)
@@ -254,26 +269,27 @@ def evaluate(settings: EvaluationSettings, command: str = "",
     sigma_xy = _bound(data, model)
     log(f"bound: {n} spots in {time.perf_counter() - t0:.1f} s")
 
-    ests, skipped = build_estimators(settings.estimators, config, settings.options)
     for name, reason in skipped.items():
         log(f"skip {name}: {reason}")
     windows, truth, seidel, snr = data["windows"], data["truth_xy"], data["seidel"], data["snr_db"]
+    azimuth = data.get("azimuth_rad")
+    edges = metrics.snr_edges_for(float(ds_config.snr_db_range[1]))
 
     results: dict[str, Any] = {}
     errors: dict[str, np.ndarray] = {}
     for name, est in ests.items():
-        result, seconds = timed_estimate(est, windows, seidel)
+        result, seconds = timed_estimate(est, windows, seidel, azimuth_rad=azimuth)
         err = result.xy - truth
         errors[name] = err
         single = single_spot_rate(est, windows, seidel, settings.single_n, settings.single_budget_s)
-        row = _accuracy(err, sigma_xy, snr)
+        row = _accuracy(err, sigma_xy, snr, result.sigma_xy, edges)
         row.update({"spots_per_s": n / seconds, "us_per_spot": 1e6 * seconds / n, "batch_seconds": seconds,
                     **single, "flags": _flag_counts(result.flags), "options": _jsonable(settings.options.get(name, {}))})
         results[name] = row
         log(f"{name}: RMSE {_fmt(row['rmse_px'], 4)} px, RMSE/CRLB {_fmt(row['rmse_over_crlb'], 3)}, "
             f"{row['spots_per_s']:.0f} spots/s batched, {_fmt(single['spots_per_s_single'], 0)} single")
 
-    sensitivity = _prior_sensitivity(ests, data, sigma_xy, settings, perturb_priors, log)
+    sensitivity = _prior_sensitivity(ests, data, sigma_xy, settings, perturb_priors, log, edges)
     conditions = _conditions(ests, ds_config, model, settings, render_conditions, CONDITIONS, log)
 
     below = []
@@ -298,7 +314,7 @@ def evaluate(settings: EvaluationSettings, command: str = "",
         "priors": "true Seidel vectors of each spot (exact prior)",
         "bound": "shifted-Poisson CRLB of (x, y, flux, background) at the truth (estimator.bound.crlb), "
                  "crlb_px = sqrt(mean(sigma_x^2 + sigma_y^2)) over the same spots",
-        "snr_edges_db": list(metrics.SNR_EDGES_DB),
+        "snr_edges_db": list(edges),
         "below_crlb_rule": {"margin": metrics.BOUND_MARGIN, "sigmas": metrics.BELOW_CRLB_SIGMAS},
         "estimators": results,
         "skipped": skipped,
@@ -358,7 +374,8 @@ def _jsonable(value: Any) -> Any:
 
 
 def _prior_sensitivity(ests: dict, data: dict, sigma_xy: np.ndarray, settings: EvaluationSettings,
-                       perturb_priors: Callable, log: Callable[[str], None]) -> dict[str, Any]:
+                       perturb_priors: Callable, log: Callable[[str], None],
+                       edges: tuple[float, ...] = metrics.SNR_EDGES_DB) -> dict[str, Any]:
     users = [name for name in ests if name in PRIOR_USERS]
     if users:
         users += [name for name in ests if name in PRIOR_REFERENCES]
@@ -373,13 +390,14 @@ def _prior_sensitivity(ests: dict, data: dict, sigma_xy: np.ndarray, settings: E
         priors[f"gamma={g:g}"] = perturb_priors(seidel, g, rng)
     priors["zero"] = np.zeros_like(seidel)
     windows, truth, snr, sig = data["windows"][keep], data["truth_xy"][keep], data["snr_db"][keep], sigma_xy[keep]
+    azimuth = None if data.get("azimuth_rad") is None else data["azimuth_rad"][keep]
     out: dict[str, Any] = {}
     for name in users:
         rows = {}
         for label, prior in priors.items():
-            result = ests[name].estimate(windows, prior)
+            result = ests[name].estimate(windows, prior, azimuth_rad=azimuth)
             err = result.xy - truth
-            row = _accuracy(err, sig, snr)
+            row = _accuracy(err, sig, snr, result.sigma_xy, edges)
             row["flags"] = _flag_counts(result.flags)
             rows[label] = row
             log(f"prior sensitivity {name} {label}: RMSE {_fmt(row['rmse_px'], 4)} px")
@@ -403,7 +421,7 @@ def _conditions(ests: dict, ds_config: Any, model: Any, settings: EvaluationSett
         row = {"name": cond.name, "seidel_rad": list(cond.seidel_rad), "n": int(data["windows"].shape[0]),
                "crlb_px": float(np.sqrt(np.mean((sig ** 2).sum(axis=1)))), "estimators": {}}
         for name, est in ests.items():
-            result = est.estimate(data["windows"], data["seidel"])
+            result = est.estimate(data["windows"], data["seidel"], azimuth_rad=data.get("azimuth_rad"))
             summary = metrics.error_summary(result.xy - data["truth_xy"], sig)
             summary["flags_any"] = int(np.count_nonzero(result.flags))
             row["estimators"][name] = summary

@@ -17,16 +17,18 @@ from simulator.machine import cpu_model
 __all__ = ["timed_estimate", "single_spot_rate", "machine_info", "set_threads"]
 
 
-def timed_estimate(est: Any, windows: np.ndarray, priors: np.ndarray | None, warmup: int = 8) -> tuple[Any, float]:
-    """Run ``est.estimate(windows, priors)`` on the whole batch once, after a warm-up on its first
-    ``warmup`` spots (kernel compilation, caches); return the :class:`estimator.Estimate` and the wall
-    seconds of the batched call."""
+def timed_estimate(est: Any, windows: np.ndarray, priors: np.ndarray | None, warmup: int = 8,
+                   azimuth_rad: np.ndarray | None = None) -> tuple[Any, float]:
+    """Run ``est.estimate(windows, priors, azimuth_rad=...)`` on the whole batch once, after a warm-up on
+    its first ``warmup`` spots (kernel compilation, caches); return the :class:`estimator.Estimate` and the
+    wall seconds of the batched call."""
     n = windows.shape[0]
     if warmup > 0 and n:
         k = min(warmup, n)
-        est.estimate(windows[:k], None if priors is None else priors[:k])
+        est.estimate(windows[:k], None if priors is None else priors[:k],
+                     azimuth_rad=None if azimuth_rad is None else azimuth_rad[:k])
     t0 = time.perf_counter()
-    result = est.estimate(windows, priors)
+    result = est.estimate(windows, priors, azimuth_rad=azimuth_rad)
     return result, time.perf_counter() - t0
 
 

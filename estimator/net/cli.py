@@ -16,6 +16,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--condition-noise", type=float, default=0.05,
                         help="gamma of the training prior noise S(1 + gamma eps) (default 0.05)")
     parser.add_argument("--no-condition", action="store_true", help="ablation: no condition token (net-notoken)")
+    parser.add_argument("--design", choices=("paper", "robust"), default="paper",
+                        help="paper: eq. 6, CoG bias from five Seidel numbers (net-paper); robust: offset from a "
+                             "robust start, window-frame aberration at any azimuth, level features, per-axis "
+                             "sigma by Gaussian NLL (net; docs/network.md). Default paper")
+    parser.add_argument("--nll-beta", type=float, default=0.0,
+                        help="robust design: beta of the beta-NLL loss, 0 = plain Gaussian NLL (default 0)")
     parser.add_argument("--no-dropout", action="store_true",
                         help="train with every dropout rate at 0 (for fine-tuning to sub-0.1 px labels, where the "
                              "train-mode noise of dropout exceeds the error to remove; docs/finetune.md)")
@@ -29,7 +35,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="fine-tune: start from this checkpoint's weights and normalisation (fresh optimizer "
                         "and schedule); its path and sha256 are recorded in the run's config and log")
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt with its stored configuration "
-                        "(only --device, --threads, --max-minutes and --no-progress apply)")
+                        "(only --device, --threads, --max-minutes and --no-progress apply; --data must be the same data "
+                        "set, checked by its manifest hash)")
+    parser.add_argument("--overwrite", action="store_true",
+                        help="--out holds a run: delete its last.pt, best.pt, train_log.jsonl and curves.png and train "
+                             "anew (without it, or --resume, such a folder is refused)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -40,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig(
         data_dir=args.data,
         out_dir=args.out,
-        net=NetConfig(condition=not args.no_condition,
+        net=NetConfig(condition=not args.no_condition, design=args.design,
                       **(dict(conv_dropout=0.0, attention_dropout=0.0, head_dropout=0.0) if args.no_dropout else {})),
         epochs=args.epochs,
         batch_size=args.batch,
@@ -55,12 +65,9 @@ def run(args: argparse.Namespace) -> int:
         max_minutes=args.max_minutes,
         progress=not args.no_progress,
         init_checkpoint=args.init,
+        nll_beta=args.nll_beta,
     )
-    try:
-        result = train(config, resume=args.resume)
-    except ValueError as error:
-        print(f"doublespot train: {error}", file=sys.stderr)
-        return 2
+    result = train(config, resume=args.resume, overwrite=args.overwrite)
     print(
         f"{result.stop_reason}: {result.epochs_done} epochs, best validation RMSE {result.best_val_rmse_px:.4g} px "
         f"at epoch {result.best_epoch + 1}, {result.wall_s / 60:.1f} min; checkpoints in {result.out_dir}"

@@ -49,16 +49,15 @@ class SpotTensors:
 
 
 def shard_paths(data_dir: str | Path, split: str) -> list[Path]:
-    """Sorted shard files of ``split``; raises if the folder or the split is missing."""
+    """The shard files of ``split`` that ``manifest.json`` lists, in its order, each checked against the
+    manifest's sha256 first (:func:`simulator.dataset.manifest.verified_paths`): files the manifest does
+    not list are never used, and an unfinished data set is refused. Raises a ``ValueError`` naming the
+    folder, the split or the file."""
+    from simulator.dataset.manifest import verified_paths
+
     if split not in SPLITS:
         raise ValueError(f"split = {split!r}: must be one of {SPLITS}")
-    data_dir = Path(data_dir)
-    if not (data_dir / "manifest.json").is_file():
-        raise ValueError(f"data_dir = {str(data_dir)!r}: no manifest.json (not a data set folder)")
-    paths = sorted(data_dir.glob(f"{split}-*.npz"))
-    if not paths:
-        raise ValueError(f"data_dir = {str(data_dir)!r}: no {split}-*.npz shards")
-    return paths
+    return verified_paths(data_dir, split)
 
 
 def manifest_hash(data_dir: str | Path) -> str:
@@ -127,3 +126,69 @@ def fit_normalisation(train: SpotTensors, seidel_scale_rad: float = 4.0 * math.p
         seidel_scale_rad=seidel_scale_rad,
         bias_scale_px=bias_rms if bias_rms > 0.0 else 1.0,
     )
+
+
+def dataset_config(data_dir: str | Path) -> dict:
+    """The ``config`` of the data set's ``manifest.json`` (the generator's settings)."""
+    import json
+
+    path = Path(data_dir) / "manifest.json"
+    if not path.is_file():
+        raise ValueError(f"data_dir = {str(data_dir)!r}: no manifest.json (not a data set folder)")
+    return json.loads(path.read_text())["config"]
+
+
+def load_robust_split(data_dir: str | Path, split: str, limit: int | None = None) -> SpotTensors:
+    """One split prepared for the robust design (``estimator.net.inputs``): ``windows`` are the prepared
+    windows, ``seidel`` the ``(n, 8)`` condition, ``bias_px`` the target offset ``truth + tilt - start``.
+
+    Positions and the target are formed in float64 and stored as float32 (a target of a few px keeps
+    ~1e-6 px). The azimuth is the shards' ``azimuth_rad`` where the set was drawn at random azimuths,
+    else 0.
+    """
+    from estimator.net.inputs import prepare
+
+    if limit is not None and limit < 1:
+        raise ValueError(f"limit = {limit}: must be >= 1 or None")
+    p = float(dataset_config(data_dir).get("pixels_per_lambda_f_over_d", 1.5))
+    parts: dict[str, list[np.ndarray]] = {"windows": [], "seidel": [], "bias_px": [], "index": []}
+    n = 0
+    for path in shard_paths(data_dir, split):
+        with np.load(path) as shard:
+            missing = [name for name in ("windows", "seidel", "truth_xy", "index") if name not in shard.files]
+            if missing:
+                raise ValueError(f"shard {str(path)!r}: missing arrays {missing}")
+            take = len(shard["index"]) if limit is None else min(len(shard["index"]), limit - n)
+            windows = shard["windows"][:take].astype(np.float64)
+            seidel = shard["seidel"][:take].astype(np.float64)
+            truth = shard["truth_xy"][:take].astype(np.float64)
+            azimuth = shard["azimuth_rad"][:take] if "azimuth_rad" in shard.files else np.zeros(take)
+            index = shard["index"][:take]
+        prepared = prepare(windows, seidel, azimuth, p)
+        parts["windows"].append(prepared.windows)
+        parts["seidel"].append(prepared.condition)
+        parts["bias_px"].append((truth + prepared.tilt_xy - prepared.start_xy).astype(np.float32))
+        parts["index"].append(index.astype(np.int64))
+        n += take
+        if limit is not None and n >= limit:
+            break
+    return SpotTensors(*(torch.from_numpy(np.concatenate(parts[k])) for k in ("windows", "seidel", "bias_px", "index")))
+
+
+def fit_robust_normalisation(train: SpotTensors, seidel_scale_rad: float = 4.0 * math.pi) -> Normalisation:
+    """Preprocessing constants of the robust design: mean and standard deviation of the prepared pixels,
+    and the RMS of the target offset components (accumulated in float64)."""
+    if len(train) == 0:
+        raise ValueError("train split is empty: cannot fit the normalisation")
+    x = train.windows.to(torch.float64)
+    mean, std = float(x.mean()), float(x.std())
+    scale = float(train.bias_px.to(torch.float64).pow(2).mean().sqrt())
+    return Normalisation(image_mean=mean, image_std=std if std > 0 else 1.0, seidel_scale_rad=seidel_scale_rad,
+                         bias_scale_px=scale if scale > 0 else 1.0)
+
+
+def input_range(train: SpotTensors) -> dict[str, list[float]]:
+    """The training range of the robust design's condition: per-component ``[min, max]`` of the ``(n, 8)``
+    condition (six aberration components in rad, two level features), for the ``OUT_OF_RANGE`` flag."""
+    c = train.seidel.to(torch.float64)
+    return {"condition_min": c.amin(dim=0).tolist(), "condition_max": c.amax(dim=0).tolist()}

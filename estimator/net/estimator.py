@@ -1,12 +1,19 @@
-"""The trained network behind the estimator interface: ``net`` (conditioned on the Seidel prior) and
-``net-notoken`` (the ablation trained without the condition token).
+"""The trained networks behind the estimator interface.
 
-Rule (paper eq. 6): position = CoG - predicted bias, where the CoG is the plain centre of gravity of the
-whole window (the one the data set's ``bias_xy = cog_xy - truth_xy`` labels were computed with,
-:func:`estimator.classic.weighted_centroid` of the raw pixels) and the bias is the network's prediction
-from the window and the prior. Both are float64 except the network itself, which runs in float32
+- ``net``: the robust design (``NetConfig(design="robust")``, :mod:`estimator.net.inputs`): position =
+  robust start + predicted offset - the tilt's shift, conditioned on the window-frame aberration at any
+  field azimuth and on the window's signal and noise levels, with a per-axis ``sigma_xy``; inputs outside
+  the training range are flagged ``OUT_OF_RANGE``.
+- ``net-paper``: the paper's network (eq. 6): position = CoG - predicted bias, where the CoG is the plain
+  centre of gravity of the whole window (the one the data set's ``bias_xy = cog_xy - truth_xy`` labels
+  were computed with, :func:`estimator.classic.weighted_centroid` of the raw pixels) and the bias is the
+  network's prediction from the window and five Seidel numbers; no uncertainty; azimuths within 0.02 rad
+  of a multiple of pi only.
+- ``net-notoken``: the ablation trained without the condition token (the prior is validated and ignored).
+
+Positions are float64 except the network itself, which runs in float32
 (:class:`estimator.net.predict.NetPredictor`): its output is a correction of a few px at most, so float32
-rounding contributes ~1e-7 px.
+rounding contributes ~1e-7 px. Every network returns the window centre for ``NO_SIGNAL`` windows.
 
 torch is imported when an estimator is constructed, not when this module is imported.
 """
@@ -18,16 +25,17 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, register, window_frame_seidel
+from estimator.base import Estimate, Estimator, Flag, register, window_centre, window_frame_seidel
 from estimator.classic import weighted_centroid
 
-__all__ = ["CHECKPOINT_DIR", "DEFAULT_CHECKPOINTS", "NetEstimator", "NoTokenNetEstimator"]
+__all__ = ["CHECKPOINT_DIR", "DEFAULT_CHECKPOINTS", "NetEstimator", "NoTokenNetEstimator", "PaperNetEstimator"]
 
 CHECKPOINT_DIR = Path(__file__).resolve().parent / "checkpoints"
 """Folder of the shipped checkpoints."""
 
 DEFAULT_CHECKPOINTS: dict[str, Path] = {
     "net": CHECKPOINT_DIR / "net.pt",
+    "net-paper": CHECKPOINT_DIR / "net-paper.pt",
     "net-notoken": CHECKPOINT_DIR / "net-notoken.pt",
 }
 
@@ -35,7 +43,8 @@ DEFAULT_CHECKPOINTS: dict[str, Path] = {
 @register("net")
 @dataclasses.dataclass(frozen=True)
 class NetEstimator(Estimator):
-    """Aberration-conditioned CNN-Transformer: ``CoG - bias(window, prior)`` (module notes).
+    """Aberration-conditioned CNN-Transformer, robust design (module notes): ``start + offset - tilt``
+    with a per-axis ``sigma_xy``, at any field azimuth.
 
     Parameters
     ----------
@@ -50,8 +59,7 @@ class NetEstimator(Estimator):
     Notes
     -----
     Windows must be 32 x 32 photo-electrons (the data set's); ``priors=None`` means a zero prior (the
-    paper's uninformed ablation). Positions carry no uncertainty; flags are those of the CoG
-    (``NO_SIGNAL`` for a window without positive total).
+    paper's uninformed ablation). ``NO_SIGNAL`` windows return the window centre (and an infinite sigma).
 
     Raises
     ------
@@ -68,15 +76,16 @@ class NetEstimator(Estimator):
     batch_size: int = 1024
 
     conditioned: ClassVar[bool] = True
-    train_flags: ClassVar[str] = ""
+    design: ClassVar[str | None] = "robust"
+    train_flags: ClassVar[str] = " --design robust --no-dropout"
 
     def __post_init__(self) -> None:
         path = Path(self.checkpoint)
         if not path.is_file():
             raise FileNotFoundError(
                 f"checkpoint: {str(path)!r} does not exist. Train the network with "
-                f"`doublespot train --data data/ds50k --out runs/{self.name}{self.train_flags}` "
-                f"and copy runs/{self.name}/best.pt to {path} (or pass checkpoint=...)."
+                f"`doublespot train --data DATA --out runs/{self.name}{self.train_flags}` "
+                f"and copy runs/{self.name}/best.pt to {path} (or pass checkpoint=...); docs/network.md."
             )
         from estimator.net.predict import NetPredictor
 
@@ -87,6 +96,9 @@ class NetEstimator(Estimator):
                 f"checkpoint: {str(path)!r} holds a network trained "
                 f"{'with' if predictor.condition else 'without'} the condition token; use {other!r}"
             )
+        if self.design is not None and predictor.design != self.design:
+            other = "net" if predictor.design == "robust" else "net-paper"
+            raise ValueError(f"checkpoint: {str(path)!r} holds a {predictor.design!r} network; use {other!r}")
         object.__setattr__(self, "_predictor", predictor)
 
     @property
@@ -102,17 +114,40 @@ class NetEstimator(Estimator):
 
     def _estimate_local_at_azimuth(self, windows: np.ndarray, priors: np.ndarray | None,
                                    azimuth_rad: np.ndarray | None) -> Estimate:
-        """The network is conditioned in the window's axes: rotated priors are expressed there first
-        (exact at azimuths 0 and pi; any other azimuth raises a ValueError naming ``azimuth_rad``)."""
+        """A robust network takes the priors at their azimuth (any angle). A paper network is conditioned
+        in the window's axes: rotated priors are expressed there first (exact at azimuths 0 and pi; any
+        other azimuth raises a ValueError naming ``azimuth_rad``)."""
+        prior = np.zeros((windows.shape[0], 5)) if priors is None else priors
+        if self._predictor.design == "robust":
+            xy, sigma, flags = self._predictor.predict(windows, prior, azimuth_rad)
+            return Estimate(xy, sigma, flags)
         if priors is not None and azimuth_rad is not None:
             priors = window_frame_seidel(priors, azimuth_rad, atol=self.azimuth_atol_rad)
         return self._estimate_local(windows, priors)
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
-        cog_xy, flags = weighted_centroid(windows)
         prior = np.zeros((windows.shape[0], 5)) if priors is None else priors
+        if self._predictor.design == "robust":
+            return self._estimate_local_at_azimuth(windows, prior, np.zeros(windows.shape[0]))
+        cog_xy, flags = weighted_centroid(windows)
         bias = self._predictor.predict_bias(windows, prior)
-        return Estimate(cog_xy - bias, None, flags)
+        xy = cog_xy - bias
+        none = (flags & np.uint8(Flag.NO_SIGNAL)) != 0
+        xy[none] = window_centre(windows.shape)
+        return Estimate(xy, None, flags)
+
+
+@register("net-paper")
+@dataclasses.dataclass(frozen=True)
+class PaperNetEstimator(NetEstimator):
+    """The paper's network (eq. 6): ``CoG - bias(window, five Seidel numbers)``, no uncertainty, azimuths
+    within ``azimuth_atol_rad`` of a multiple of pi. Default checkpoint
+    ``estimator/net/checkpoints/net-paper.pt``."""
+
+    checkpoint: str | Path = DEFAULT_CHECKPOINTS["net-paper"]
+
+    design: ClassVar[str | None] = "paper"
+    train_flags: ClassVar[str] = ""
 
 
 @register("net-notoken")
@@ -124,4 +159,5 @@ class NoTokenNetEstimator(NetEstimator):
     checkpoint: str | Path = DEFAULT_CHECKPOINTS["net-notoken"]
 
     conditioned: ClassVar[bool] = False
+    design: ClassVar[str | None] = None
     train_flags: ClassVar[str] = " --no-condition"

@@ -28,6 +28,21 @@ from torch import nn
 WINDOW_PX = 32
 N_SEIDEL = 5
 
+DESIGNS = ("paper", "robust")
+"""``paper``: the paper's eq. 6 network (CoG bias from the peak-normalised window and five Seidel numbers).
+``robust``: the position relative to a robust start, conditioned on the window-frame aberration and the
+window's signal and noise levels, with a per-axis uncertainty (``estimator.net.inputs``)."""
+
+N_ABERRATION = 6
+"""Window-frame aberration components the robust design is conditioned on: S1, S2 cos, S2 sin, S3 cos 2,
+S3 sin 2, S4 (the tilt is a pure shift, applied outside the network)."""
+
+N_LEVEL = 2
+"""Level features of the robust design: log10 of the spot's peak above background (e-) and log10 of the
+border noise over that peak (``estimator.net.inputs``)."""
+
+N_CONDITION_ROBUST = N_ABERRATION + N_LEVEL
+
 
 @dataclass(frozen=True)
 class Normalisation:
@@ -80,6 +95,7 @@ class NetConfig:
     head_widths: tuple[int, ...] = (512, 128)
     head_dropout: float = 0.5
     condition: bool = True
+    design: str = "paper"
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "conv_channels", tuple(int(c) for c in self.conv_channels))
@@ -106,6 +122,8 @@ class NetConfig:
             raise ValueError(
                 f"NetConfig.feedforward = {self.feedforward}, head_widths = {self.head_widths}: must be >= 1"
             )
+        if self.design not in DESIGNS:
+            raise ValueError(f"NetConfig.design = {self.design!r}: must be one of {DESIGNS}")
         for name in ("conv_dropout", "attention_dropout", "head_dropout"):
             value = getattr(self, name)
             if not 0.0 <= value < 1.0:
@@ -174,7 +192,10 @@ class AberrationConditionedNet(nn.Module):
         width, n_tokens = config.token_width, config.token_grid**2
         self.position = nn.Parameter(torch.zeros(1, n_tokens, width))
         nn.init.trunc_normal_(self.position, std=0.02)
-        self.condition_projection = nn.Linear(N_SEIDEL, width) if config.condition else None
+        robust = config.design == "robust"
+        n_condition = N_ABERRATION if robust else N_SEIDEL
+        self.condition_projection = nn.Linear(n_condition, width) if config.condition else None
+        self.level_projection = nn.Linear(N_LEVEL, width) if robust else None
         self.encoder = nn.TransformerEncoderLayer(
             d_model=width,
             nhead=config.heads,
@@ -187,7 +208,7 @@ class AberrationConditionedNet(nn.Module):
         for hidden in config.head_widths:
             layers += [nn.Linear(fan_in, hidden), nn.PReLU(hidden), nn.Dropout(config.head_dropout)]
             fan_in = hidden
-        layers.append(nn.Linear(fan_in, 2))
+        layers.append(nn.Linear(fan_in, 4 if robust else 2))
         self.head = nn.Sequential(*layers)
 
     @property
@@ -207,7 +228,13 @@ class AberrationConditionedNet(nn.Module):
         return ((windows / peak - self.image_mean) / self.image_std).unsqueeze(1)
 
     def forward(self, windows: torch.Tensor, seidel: torch.Tensor | None = None) -> torch.Tensor:
-        """Predict the CoG bias.
+        """Predict the CoG bias (``design="paper"``) or the offset and its uncertainty (``"robust"``).
+
+        For the robust design ``windows`` are the prepared windows of :func:`estimator.net.inputs.prepare`
+        (background-subtracted, divided by the peak) and ``seidel`` its ``(B, 8)`` condition (six
+        window-frame aberration components in radians, two level features); the output is ``(B, 4)``:
+        the offset ``(dx, dy)`` in px from the robust start to the tilt-free spot position, and
+        ``(log sigma_x, log sigma_y)`` with sigma in px. The rest of this docstring is the paper design.
 
         Parameters
         ----------
@@ -224,6 +251,8 @@ class AberrationConditionedNet(nn.Module):
         """
         if windows.ndim != 3 or windows.shape[-2:] != (WINDOW_PX, WINDOW_PX):
             raise ValueError(f"windows shape {tuple(windows.shape)}: expected (B, {WINDOW_PX}, {WINDOW_PX})")
+        if self.config.design == "robust":
+            return self._forward_robust(windows, seidel)
         features = self.backbone(self.normalise_windows(windows))
         tokens = features.flatten(2).transpose(1, 2) + self.position
         if self.condition_projection is not None:
@@ -236,3 +265,19 @@ class AberrationConditionedNet(nn.Module):
         else:
             spatial = self.encoder(tokens)
         return self.head(spatial.flatten(1)) * self.bias_scale_px
+
+    def _forward_robust(self, windows: torch.Tensor, condition: torch.Tensor | None) -> torch.Tensor:
+        if condition is None or condition.shape != (windows.shape[0], N_CONDITION_ROBUST):
+            shape = None if condition is None else tuple(condition.shape)
+            raise ValueError(f"condition shape {shape}: expected ({windows.shape[0]}, {N_CONDITION_ROBUST})")
+        x = ((windows.to(torch.float32) - self.image_mean) / self.image_std).unsqueeze(1)
+        tokens = self.backbone(x).flatten(2).transpose(1, 2) + self.position
+        condition = condition.to(torch.float32)
+        extra = [self.level_projection(condition[:, N_ABERRATION:])]
+        if self.condition_projection is not None:
+            extra.insert(0, self.condition_projection(condition[:, :N_ABERRATION] / self.seidel_scale_rad))
+        tokens = torch.cat([t.unsqueeze(1) for t in extra] + [tokens], dim=1)
+        spatial = self.encoder(tokens)[:, len(extra):]
+        out = self.head(spatial.flatten(1))
+        log_scale = torch.log(self.bias_scale_px)
+        return torch.cat([out[:, :2] * self.bias_scale_px, out[:, 2:] + log_scale], dim=1)

@@ -13,15 +13,37 @@ from estimator.net.model import N_SEIDEL, WINDOW_PX
 
 def check_inputs(windows: Any, priors: Any) -> tuple[np.ndarray, np.ndarray]:
     """``windows`` as an array of shape ``(B, 32, 32)`` and ``priors`` as float64 ``(B, 5)``, or
-    ``ValueError`` naming the shape found and the one expected (the network's inputs, for PyTorch and
-    onnxruntime alike)."""
+    ``ValueError`` naming the argument: its shape and the one expected, or its first non-finite entry (the
+    network's inputs, for PyTorch and onnxruntime alike)."""
     windows = np.asarray(windows)
     priors = np.asarray(priors, dtype=np.float64)
     if windows.ndim != 3 or windows.shape[1:] != (WINDOW_PX, WINDOW_PX):
         raise ValueError(f"windows shape {windows.shape}: expected (B, {WINDOW_PX}, {WINDOW_PX})")
     if priors.shape != (windows.shape[0], N_SEIDEL):
         raise ValueError(f"priors shape {priors.shape}: expected ({windows.shape[0]}, {N_SEIDEL})")
+    for name, arr in (("windows", windows), ("priors", priors)):
+        bad = ~np.isfinite(arr)
+        if bad.any():
+            where = tuple(int(i) for i in np.argwhere(bad)[0])
+            raise ValueError(f"{name}: entry {list(where)} is {arr[where]!r}; every entry must be finite "
+                             f"({int(bad.sum())} non-finite in all)")
     return windows, priors
+
+
+#: Relative margin beyond the training range of each condition component before ``OUT_OF_RANGE`` is set
+#: (of the component's span, so a prior at the edge of the training range is not flagged).
+RANGE_MARGIN = 0.02
+
+
+def out_of_range(condition: np.ndarray, input_range: dict[str, list[float]] | None) -> np.ndarray:
+    """``(B,)`` bool: a condition component outside the training ``[min, max]`` widened by ``RANGE_MARGIN``."""
+    if input_range is None:
+        return np.zeros(condition.shape[0], dtype=bool)
+    lo = np.asarray(input_range["condition_min"], dtype=np.float64)
+    hi = np.asarray(input_range["condition_max"], dtype=np.float64)
+    pad = RANGE_MARGIN * (hi - lo)
+    c = np.asarray(condition, dtype=np.float64)
+    return ((c < lo - pad) | (c > hi + pad)).any(axis=1)
 
 
 class NetPredictor:
@@ -54,6 +76,11 @@ class NetPredictor:
         self.batch_size = batch_size
         self.model = model_from_checkpoint(state).to(self.device).eval()
         self.condition = self.model.config.condition
+        self.design: str = self.model.config.design
+        #: Training range of the robust design's condition (``None`` for the paper design).
+        self.input_range: dict | None = state.get("input_range")
+        optics = state.get("optics") or {}
+        self.pixels_per_lambda_f_over_d: float = float(optics.get("pixels_per_lambda_f_over_d", 1.5))
         self.manifest_hash: str = state["manifest_hash"]
         self.epoch: int = state["epoch"]
         #: Validation RMSE (px) of the checkpoint's best epoch, None for a checkpoint without one.
@@ -65,6 +92,9 @@ class NetPredictor:
         ([row, col]) and Seidel priors (B, 5) in radians (ignored by a network trained without the
         condition token)."""
         windows, priors = check_inputs(windows, priors)
+        if self.design != "paper":
+            raise ValueError(f"checkpoint {str(self.checkpoint)!r}: a {self.design!r} network predicts positions, "
+                             "not a CoG bias; use NetPredictor.predict")
         out = np.empty((windows.shape[0], 2), dtype=np.float64)
         for start in range(0, windows.shape[0], self.batch_size):
             stop = start + self.batch_size
@@ -80,3 +110,54 @@ class NetPredictor:
         if cog_xy.shape != (np.shape(windows)[0], 2):
             raise ValueError(f"cog_xy shape {cog_xy.shape}: expected ({np.shape(windows)[0]}, 2)")
         return cog_xy - self.predict_bias(windows, priors)
+
+    @torch.no_grad()
+    def forward_prepared(self, windows: np.ndarray, condition: np.ndarray) -> np.ndarray:
+        """``(B, 4)`` float64 raw output of a robust network on prepared inputs (``estimator.net.inputs``)."""
+        out = np.empty((windows.shape[0], 4), dtype=np.float64)
+        for start in range(0, windows.shape[0], self.batch_size):
+            stop = start + self.batch_size
+            w = torch.as_tensor(windows[start:stop], dtype=torch.float32, device=self.device)
+            c = torch.as_tensor(condition[start:stop], dtype=torch.float32, device=self.device)
+            out[start:stop] = self.model(w, c).to(torch.float64).cpu().numpy()
+        return out
+
+    def predict(self, windows: Any, priors: Any, azimuth_rad: Any = None,
+                forward: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Window-pixel positions of a robust network (module ``estimator.net.inputs``).
+
+        Parameters
+        ----------
+        windows : array_like
+            ``(B, 32, 32)`` photo-electrons, finite.
+        priors : array_like
+            ``(B, 5)`` Seidel priors in radians in the frame at ``azimuth_rad``, finite.
+        azimuth_rad : float or array_like or None
+            Scalar or ``(B,)`` azimuth of the priors' frame, any finite angle (None: 0).
+        forward : callable, optional
+            ``forward(windows, condition) -> (B, 4)`` in place of the PyTorch model (the ONNX runner).
+
+        Returns
+        -------
+        xy : ``(B, 2)`` float64 window px ``start + offset - tilt`` (the window centre where ``NO_SIGNAL``).
+        sigma_xy : ``(B, 2)`` float64 px, the network's one-sigma per axis (inf where ``NO_SIGNAL``).
+        flags : ``(B,)`` uint8 ``NO_SIGNAL`` (no pixel above the start's threshold), ``OUT_OF_RANGE``.
+        """
+        from estimator.base import Flag, validate_azimuth, window_centre
+        from estimator.net.inputs import prepare
+
+        windows, priors = check_inputs(windows, priors)
+        phi = validate_azimuth(azimuth_rad, windows.shape[0])
+        if self.design != "robust":
+            raise ValueError(f"checkpoint {str(self.checkpoint)!r}: predict needs a robust network; this one is "
+                             f"{self.design!r} (use predict_bias)")
+        inputs = prepare(windows.astype(np.float64), priors, phi, self.pixels_per_lambda_f_over_d)
+        raw = (forward or self.forward_prepared)(inputs.windows, inputs.condition)
+        xy = inputs.start_xy + raw[:, :2] - inputs.tilt_xy
+        sigma = np.exp(np.clip(raw[:, 2:], np.log(1e-5), np.log(1e2)))
+        flags = inputs.flags.copy()
+        flags[out_of_range(inputs.condition, self.input_range)] |= np.uint8(Flag.OUT_OF_RANGE)
+        none = (flags & np.uint8(Flag.NO_SIGNAL)) != 0
+        xy[none] = window_centre(windows.shape)
+        sigma[none] = np.inf
+        return xy, sigma, flags

@@ -35,8 +35,17 @@ from typing import Any
 import torch
 
 from estimator.net.checkpoint import CHECKPOINT_FORMAT, load_checkpoint, save_checkpoint
-from estimator.net.data import SpotTensors, fit_normalisation, load_split, manifest_hash
-from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation
+from estimator.net.data import (
+    SpotTensors,
+    dataset_config,
+    fit_normalisation,
+    fit_robust_normalisation,
+    input_range,
+    load_robust_split,
+    load_split,
+    manifest_hash,
+)
+from estimator.net.model import N_ABERRATION, AberrationConditionedNet, NetConfig, Normalisation
 from estimator.net.size import count_parameters
 
 LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "train_log.jsonl", "curves.png"
@@ -74,6 +83,7 @@ class TrainConfig:
     progress: bool = True
     init_checkpoint: str | None = None
     init_sha256: str | None = None
+    nll_beta: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
@@ -86,6 +96,7 @@ class TrainConfig:
             "weight_decay": self.weight_decay >= 0.0,
             "betas": len(self.betas) == 2 and all(0.0 <= b < 1.0 for b in self.betas),
             "condition_noise": 0.0 <= self.condition_noise < 1.0,
+            "nll_beta": 0.0 <= self.nll_beta <= 1.0,
             "patience": self.patience >= 1,
             "limit": self.limit is None or self.limit >= 1,
             "threads": self.threads is None or self.threads >= 1,
@@ -99,7 +110,7 @@ class TrainConfig:
             "warmup_epochs": "in [0, epochs]", "weight_decay": ">= 0", "betas": "two values in [0, 1)",
             "condition_noise": "in [0, 1)", "patience": ">= 1", "limit": ">= 1 or None",
             "threads": ">= 1 or None", "max_minutes": "> 0 or None", "device": "'cpu' or 'cuda[:k]'",
-            "init_sha256": "64 lower-case hex digits or None",
+            "init_sha256": "64 lower-case hex digits or None", "nll_beta": "in [0, 1]",
         }
         for name, ok in checks.items():
             if not ok:
@@ -143,12 +154,35 @@ def lr_factor(step: int, warmup_steps: int, total_steps: int, final_ratio: float
     return final_ratio + (1.0 - final_ratio) * 0.5 * (1.0 + math.cos(math.pi * progress))
 
 
-def perturb_condition(seidel: torch.Tensor, gamma: float, generator: torch.Generator) -> torch.Tensor:
-    """Dynamic condition noise ``S (1 + gamma eps)``, ``eps ~ N(0, 1)`` per coefficient (paper eq. 8 form)."""
+def perturb_condition(seidel: torch.Tensor, gamma: float, generator: torch.Generator,
+                      columns: int | None = None) -> torch.Tensor:
+    """Dynamic condition noise ``S (1 + gamma eps)``, ``eps ~ N(0, 1)`` per coefficient (paper eq. 8 form).
+
+    ``columns`` limits the noise to the first ``columns`` entries (the robust design's six aberration
+    components; its level features are measured from the window, not given by a calibration)."""
     if gamma == 0.0:
         return seidel
     eps = torch.randn(seidel.shape, generator=generator, device=generator.device, dtype=seidel.dtype)
-    return seidel * (1.0 + gamma * eps.to(seidel.device))
+    eps = eps.to(seidel.device)
+    if columns is not None:
+        eps[:, columns:] = 0.0
+    return seidel * (1.0 + gamma * eps)
+
+
+def gaussian_nll(pred: torch.Tensor, target_px: torch.Tensor, scale_px: torch.Tensor, beta: float = 0.0) -> torch.Tensor:
+    """Per-axis Gaussian negative log-likelihood of the robust design's ``(B, 4)`` output (offset px, log
+    sigma px), mean over samples of the sum over axes of ``((t - mu) / sigma)^2 / 2 + log(sigma / scale)``.
+
+    Errors count in units of the predicted sigma, so a high-SNR spot whose error should be 0.005 px weighs
+    as much as a faint one at 0.5 px (the weighting of RMSE / CRLB). ``beta > 0`` multiplies each term by
+    ``sigma^(2 beta)`` (held constant in the gradient; beta-NLL) to lean towards the plain MSE. The log
+    sigma is clamped to [1e-5, 1e2] px."""
+    log_sigma = pred[:, 2:].clamp(math.log(1e-5), math.log(1e2))
+    z = (target_px - pred[:, :2]) / torch.exp(log_sigma)
+    terms = 0.5 * z.pow(2) + log_sigma - torch.log(scale_px)
+    if beta > 0.0:
+        terms = terms * torch.exp(2.0 * beta * log_sigma).detach() / scale_px.pow(2 * beta)
+    return terms.sum(dim=1).mean()
 
 
 def bias_loss(pred_px: torch.Tensor, bias_px: torch.Tensor, scale_px: torch.Tensor) -> torch.Tensor:
@@ -163,7 +197,7 @@ def rmse_px(model: AberrationConditionedNet, data: SpotTensors, batch_size: int 
     model.eval()
     total = torch.zeros((), dtype=torch.float64)
     for start in range(0, len(data), batch_size):
-        pred = model(data.windows[start : start + batch_size], data.seidel[start : start + batch_size])
+        pred = model(data.windows[start : start + batch_size], data.seidel[start : start + batch_size])[:, :2]
         err = (pred - data.bias_px[start : start + batch_size]).to(torch.float64)
         total += err.pow(2).sum().cpu()
     model.train(was_training)
@@ -232,7 +266,7 @@ def _log(path: Path, record: dict[str, Any]) -> None:
         f.write(json.dumps(record) + "\n")
 
 
-def train(config: TrainConfig, resume: bool = False) -> TrainResult:
+def train(config: TrainConfig, resume: bool = False, overwrite: bool = False) -> TrainResult:
     """Train (or resume) a run in ``config.out_dir``; see the module docstring for the recipe.
 
     Writes ``last.pt`` after every epoch, ``best.pt`` whenever the validation RMSE improves,
@@ -241,17 +275,31 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     ``last.pt`` is used, except the runtime fields (device, threads, max_minutes, progress) of ``config``.
     The wall-time budget is checked before each epoch after the first of a session, with the last epoch's
     duration, so a run stops at an epoch boundary and remains resumable.
+
+    A folder that already holds a run is refused unless ``resume`` (same data set: the given
+    ``data_dir``'s manifest hash must be the checkpoint's) or ``overwrite`` (the old run's files are
+    deleted once the data set and any ``init_checkpoint`` have passed their checks);
+    :mod:`estimator.net.run_folder`.
     """
+    from estimator.net.run_folder import check_run_folder, check_same_data, clear_run
+    from simulator.dataset.manifest import verify_dataset
+
     out_dir = Path(config.out_dir)
+    run_files = (LAST, BEST, LOG, CURVES)
+    check_run_folder(out_dir, run_files, LAST, resume, overwrite)
     state = None
     if resume:
         state = load_checkpoint(out_dir / LAST)
+        check_same_data(manifest_hash(config.data_dir), state["manifest_hash"], config.data_dir, out_dir)
         stored = TrainConfig.from_dict(state["train_config"])
-        config = replace(stored, **{name: getattr(config, name) for name in RUNTIME_FIELDS})
+        config = replace(stored, data_dir=config.data_dir, **{name: getattr(config, name) for name in RUNTIME_FIELDS})
     init = None
     if state is None and config.init_checkpoint is not None:
         init, config = initial_state(config)
     device = _device(config.device)
+    verify_dataset(config.data_dir, ("train", "val"))
+    if overwrite:
+        clear_run(out_dir, run_files, keep=config.init_checkpoint)
     out_dir.mkdir(parents=True, exist_ok=True)
     previous_threads = torch.get_num_threads()
     if config.threads is not None:
@@ -275,12 +323,20 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             f"data_dir = {config.data_dir!r}: manifest hash {data_hash[:12]} differs from the checkpoint's "
             f"{state['manifest_hash'][:12]}"
         )
-    train_set = load_split(config.data_dir, "train", config.limit)
-    val_set = load_split(config.data_dir, "val", config.limit)
+    robust = config.net.design == "robust"
+    loader = load_robust_split if robust else load_split
+    train_set = loader(config.data_dir, "train", config.limit)
+    val_set = loader(config.data_dir, "val", config.limit)
     stored = state if state is not None else init
-    normalisation = (
-        Normalisation(**stored["normalisation"]) if stored is not None else fit_normalisation(train_set)
-    )
+    fit = fit_robust_normalisation if robust else fit_normalisation
+    normalisation = Normalisation(**stored["normalisation"]) if stored is not None else fit(train_set)
+    extra_state: dict[str, Any] = {}
+    if robust:
+        extra_state = {
+            "input_range": stored["input_range"] if stored is not None else input_range(train_set),
+            "optics": {"pixels_per_lambda_f_over_d":
+                       float(dataset_config(config.data_dir).get("pixels_per_lambda_f_over_d", 1.5))},
+        }
     train_set, val_set = train_set.to(device), val_set.to(device)
 
     torch.manual_seed(config.seed)
@@ -355,16 +411,21 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         for step in bar:
             idx = order[step * config.batch_size : (step + 1) * config.batch_size]
             bias = train_set.bias_px[idx]
-            pred = model(train_set.windows[idx], perturb_condition(train_set.seidel[idx], config.condition_noise,
-                                                                   noise_gen))
-            loss = bias_loss(pred, bias, model.bias_scale_px)
+            condition = perturb_condition(train_set.seidel[idx], config.condition_noise, noise_gen,
+                                          N_ABERRATION if robust else None)
+            pred = model(train_set.windows[idx], condition)
+            if robust:
+                loss = gaussian_nll(pred, bias, model.bias_scale_px, config.nll_beta)
+                sq = float(((pred[:, :2].detach() - bias) ** 2).sum(dim=1).mean())
+            else:
+                loss = bias_loss(pred, bias, model.bias_scale_px)
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
             scheduler.step()
             n, value = len(idx), float(loss.detach())
             loss_sum += value * n
-            sq_err_px += value * float(model.bias_scale_px) ** 2 * n
+            sq_err_px += (sq if robust else value * float(model.bias_scale_px) ** 2) * n
             seen += n
             bar.set_postfix(loss=f"{loss_sum / seen:.4g}", val_rmse=f"{history[-1]['val_rmse_px']:.4g}"
                             if history else "-")
@@ -409,6 +470,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             "wall_s": record["wall_s"],
             "init_val_rmse_px": init_val,
             "torch_version": torch.__version__,
+            **extra_state,
         }
         save_checkpoint(checkpoint, out_dir / LAST)
         if improved:

@@ -20,11 +20,23 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--stop", action="store_true", help="hard aperture stop at rho = 1")
     p.add_argument("--background-e", type=float, default=None, help="background e- per pixel")
     p.add_argument("--read-noise-e", type=float, default=None, help="read noise e- rms")
+    p.add_argument("--background-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="per-sample background uniform in [LO, HI] e- per pixel (e.g. 0 50; replaces --background-e)")
+    p.add_argument("--read-noise-range", type=float, nargs=2, default=None, metavar=("LO", "HI"),
+                   help="per-sample read noise uniform in [LO, HI] e- rms (e.g. 0 10; replaces --read-noise-e)")
+    p.add_argument("--adc", type=float, nargs=3, default=None, metavar=("GAIN", "BITS", "OFFSET"),
+                   help="digitise: GAIN e-/ADU, BITS bit depth, OFFSET ADU; windows are stored back in e- "
+                        "and read_noise_e holds sqrt(read^2 + GAIN^2/12)")
+    p.add_argument("--random-azimuth", action="store_true",
+                   help="field azimuth of each sample uniform in [0, 2 pi) (shards gain azimuth_rad)")
     p.add_argument("--shard-size", type=int, default=5_000, help="samples per shard file")
     p.add_argument("--pupil-samples", type=int, default=None, help="numerics: pupil samples N")
     p.add_argument("--subpixel", type=int, default=None, help="numerics: sub-pixel nodes q")
     p.add_argument("--dtype", choices=("float32", "float64"), default=None, help="numerics: precision")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true",
+                   help="--out holds another data set: delete its shards, manifest and summary first "
+                        "(without it such a folder is refused)")
 
 
 def config_from_args(args: argparse.Namespace):
@@ -35,7 +47,21 @@ def config_from_args(args: argparse.Namespace):
                                   ("dtype", args.dtype)) if v is not None}
     extra = {k: v for k, v in (("background_e", args.background_e), ("read_noise_e", args.read_noise_e))
              if v is not None}
+    if args.background_range is not None:
+        if args.background_e is not None:
+            raise ValueError("--background-e and --background-range: give one of them")
+        extra["background_e_range"] = tuple(args.background_range)
+    if args.read_noise_range is not None:
+        if args.read_noise_e is not None:
+            raise ValueError("--read-noise-e and --read-noise-range: give one of them")
+        extra["read_noise_e_range"] = tuple(args.read_noise_range)
+    if args.adc is not None:
+        gain, bits, offset = args.adc
+        if bits != int(bits):
+            raise ValueError(f"--adc BITS = {bits:g}: must be an integer in [1, 24]")
+        extra["adc"] = (gain, int(bits), offset)
     return DatasetConfig(
+        random_azimuth=bool(args.random_azimuth),
         n=args.n, seed=args.seed, seidel_range_rad=args.seidel_range, snr_db_range=tuple(args.snr_db),
         translation_px=args.translation, window=args.window,
         pixels_per_lambda_f_over_d=args.pixels_per_lambda_f_over_d, w0_over_r=args.w0_over_r,
@@ -60,7 +86,7 @@ def format_summary(summary: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     from .generate import generate
 
-    summary = generate(config_from_args(args), args.out, progress=not args.no_progress)
+    summary = generate(config_from_args(args), args.out, progress=not args.no_progress, overwrite=args.overwrite)
     print(format_summary(summary))
     print(f"wrote {args.out}/manifest.json and summary.json")
     return 0

@@ -43,6 +43,23 @@ class DatasetConfig:
         Samples per shard file.
     numerics : Numerics
         Spot-model accuracy knobs.
+    background_e_range : (float, float) or None
+        When given, each sample's background (e- per pixel) is uniform in this range (0 <= lo <= hi <= 1e6)
+        and ``background_e`` is not used.
+    read_noise_e_range : (float, float) or None
+        When given, each sample's read noise (e- rms) is uniform in this range (0 <= lo <= hi <= 1e4) and
+        ``read_noise_e`` is not used.
+    adc : (float, int, float) or None
+        ``(gain_e_per_adu, bits, offset_adu)``: digitise each window (``e / gain + offset``, rounded and
+        clipped to ``[0, 2**bits - 1]``) and store it converted back to electrons,
+        ``(code - offset) * gain``. The stored ``read_noise_e`` is then the effective Gaussian noise
+        ``sqrt(sigma_r^2 + gain^2 / 12)``, and the SNR is defined with it.
+    random_azimuth : bool
+        Draw each sample's field azimuth uniform in ``[0, 2 pi)`` and render the aberrations rotated by it
+        (the shards then hold ``azimuth_rad``); ``False`` (the paper's set) renders every spot at azimuth 0.
+
+    The last four default to the paper's set; at their defaults they draw nothing and are absent from
+    :meth:`to_dict`, so the paper's set keeps the same random streams and the same manifest bytes.
     """
 
     n: int = 50_000
@@ -59,6 +76,10 @@ class DatasetConfig:
     read_noise_e: float = DEFAULT_READ_NOISE_E
     shard_size: int = 5_000
     numerics: Numerics = field(default_factory=Numerics)
+    background_e_range: tuple[float, float] | None = None
+    read_noise_e_range: tuple[float, float] | None = None
+    adc: tuple[float, int, float] | None = None
+    random_azimuth: bool = False
 
     def __post_init__(self) -> None:
         if isinstance(self.n, bool) or not isinstance(self.n, int) or not 3 <= self.n <= 10_000_000:
@@ -82,6 +103,28 @@ class DatasetConfig:
             raise ValueError(f"read_noise_e must be in [0, 1e6) e- rms, got {self.read_noise_e!r}")
         if isinstance(self.shard_size, bool) or not isinstance(self.shard_size, int) or self.shard_size < 1:
             raise ValueError(f"shard_size must be a positive integer, got {self.shard_size!r}")
+        for name, top in (("background_e_range", 1e6), ("read_noise_e_range", 1e4)):
+            value = getattr(self, name)
+            if value is None:
+                continue
+            pair = tuple(float(v) for v in value)
+            if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or not 0 <= pair[0] <= pair[1] <= top:
+                raise ValueError(f"{name} must be two numbers 0 <= lo <= hi <= {top:g}, got {value!r}")
+            object.__setattr__(self, name, pair)
+        if self.adc is not None:
+            try:
+                gain, bits, offset = self.adc
+            except (TypeError, ValueError):
+                raise ValueError(f"adc must be (gain_e_per_adu, bits, offset_adu), got {self.adc!r}") from None
+            if not (isinstance(gain, (int, float)) and math.isfinite(gain) and 0 < gain <= 1e4):
+                raise ValueError(f"adc gain_e_per_adu must be in (0, 1e4] e- per ADU, got {gain!r}")
+            if isinstance(bits, bool) or int(bits) != bits or not 1 <= int(bits) <= 24:
+                raise ValueError(f"adc bits must be an integer in [1, 24], got {bits!r}")
+            if not (isinstance(offset, (int, float)) and math.isfinite(offset) and 0 <= offset < 2 ** int(bits)):
+                raise ValueError(f"adc offset_adu must be in [0, 2**bits = {2 ** int(bits)}), got {offset!r}")
+            object.__setattr__(self, "adc", (float(gain), int(bits), float(offset)))
+        if not isinstance(self.random_azimuth, bool):
+            raise ValueError(f"random_azimuth must be true or false, got {self.random_azimuth!r}")
 
     def split_sizes(self) -> dict[str, int]:
         """Samples per split; rounding leftovers go to train."""
@@ -89,8 +132,58 @@ class DatasetConfig:
         test = int(round(self.n * self.split_fractions[2]))
         return {"train": self.n - val - test, "val": val, "test": test}
 
+    @property
+    def effective_read_noise_e(self) -> float | None:
+        """Fixed read noise plus ADC quantisation, ``sqrt(sigma_r^2 + g^2 / 12)`` e- rms (None with a range)."""
+        if self.read_noise_e_range is not None:
+            return None
+        return effective_read_noise(self.read_noise_e, self.adc)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["split_fractions"] = list(self.split_fractions)
         d["snr_db_range"] = list(self.snr_db_range)
+        for name in ("background_e_range", "read_noise_e_range", "adc"):
+            if d[name] is None:
+                del d[name]
+            else:
+                d[name] = list(d[name])
+        if not d["random_azimuth"]:
+            del d["random_azimuth"]
         return d
+
+    @classmethod
+    def from_dict(cls, values: dict) -> "DatasetConfig":
+        """Inverse of :meth:`to_dict` (a manifest's ``config``)."""
+        v = dict(values)
+        v["numerics"] = Numerics(**v["numerics"])
+        for name in ("split_fractions", "snr_db_range", "background_e_range", "read_noise_e_range", "adc"):
+            if v.get(name) is not None:
+                v[name] = tuple(v[name])
+        return cls(**v)
+
+
+def detector_of(read_noise_e: float, adc: tuple[float, int, float] | None):
+    """The detector pipeline of one sample: shot and read noise, then (with ``adc``) gain and ADC."""
+    from ..detector.stages import Adc, DetectorNoise, Gain, ReadNoise, ShotNoise
+
+    if adc is None:
+        return DetectorNoise(shot=ShotNoise(), read=ReadNoise(read_noise_e))
+    return DetectorNoise(shot=ShotNoise(), read=ReadNoise(read_noise_e), gain=Gain(adc[0], adc[2]), adc=Adc(adc[1]))
+
+
+def effective_read_noise(read_noise_e, adc: tuple[float, int, float] | None):
+    """Gaussian noise per pixel in e- rms: the read noise, plus the ADC's quantisation with ``adc``.
+
+    Taken from the detector model's moments at zero signal (variance in ADU^2 times gain^2), which gives
+    ``sqrt(sigma_r^2 + g^2 / 12)``. A scalar gives a float, an array an array.
+    """
+    import numpy as np
+
+    r = np.asarray(read_noise_e, dtype=np.float64)
+    if adc is None:
+        out = r.copy()
+    else:
+        out = np.array([math.sqrt(float(detector_of(float(v), adc).variance(np.zeros(1))[0]) * adc[0] ** 2)
+                        for v in r.ravel()]).reshape(r.shape)
+    return float(out) if out.ndim == 0 else out

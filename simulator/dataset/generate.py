@@ -14,7 +14,8 @@ import numpy as np
 from ..detector.noise import expected_electrons, read_noise, shot_noise
 from ..detector.snr import peak_fraction_of, photons_for_snr
 from ..optics import SpotModel
-from .config import SPLITS, DatasetConfig
+from .config import SPLITS, DatasetConfig, detector_of, effective_read_noise
+from .manifest import FORMAT, begin, finish, prepare_folder
 from .shards import write_json_atomic, write_shard
 
 __all__ = ["split_indices", "draw_parameters", "make_samples", "generate", "cog", "summarize"]
@@ -39,20 +40,34 @@ def _sample_rng(seed: int, index: int) -> np.random.Generator:
 
 def draw_parameters(config: DatasetConfig, indices: np.ndarray) -> tuple[list, dict[str, np.ndarray]]:
     """Per-sample generators (positioned after the parameter draws) and the drawn parameters."""
-    rngs, seidel, offset, snr = [], [], [], []
+    rngs, seidel, offset, snr, background, read, azimuth = [], [], [], [], [], [], []
     lo, hi = config.snr_db_range
     for i in indices:
         rng = _sample_rng(config.seed, i)
         seidel.append(rng.uniform(-config.seidel_range_rad, config.seidel_range_rad, 5))
         offset.append(rng.uniform(-config.translation_px, config.translation_px, 2))
         snr.append(rng.uniform(lo, hi))
+        # Optional draws come after the paper's three, so the paper's set keeps its streams.
+        if config.background_e_range is not None:
+            background.append(rng.uniform(*config.background_e_range))
+        if config.read_noise_e_range is not None:
+            read.append(rng.uniform(*config.read_noise_e_range))
+        if config.random_azimuth:
+            azimuth.append(rng.uniform(0.0, 2.0 * np.pi))
         rngs.append(rng)
     centre = (config.window - 1) / 2.0
-    return rngs, {
+    n = len(rngs)
+    params = {
         "seidel": np.array(seidel, dtype=np.float64).reshape(-1, 5),
         "truth_xy": centre + np.array(offset, dtype=np.float64).reshape(-1, 2),
         "snr_db": np.array(snr, dtype=np.float64),
+        "background_e": np.array(background, dtype=np.float64) if background
+        else np.full(n, float(config.background_e)),
+        "raw_read_noise_e": np.array(read, dtype=np.float64) if read else np.full(n, float(config.read_noise_e)),
     }
+    if config.random_azimuth:
+        params["azimuth_rad"] = np.array(azimuth, dtype=np.float64)
+    return rngs, params
 
 
 def cog(windows: np.ndarray) -> np.ndarray:
@@ -76,16 +91,26 @@ def make_samples(config: DatasetConfig, indices: np.ndarray, model: SpotModel | 
     indices = np.asarray(indices, dtype=np.int64)
     model = model or spot_model(config)
     rngs, params = draw_parameters(config, indices)
-    intensity = model(params["seidel"], params["truth_xy"])
+    intensity = model(params["seidel"], params["truth_xy"], azimuth_rad=params.get("azimuth_rad"))
     peak = peak_fraction_of(intensity)
-    signal = photons_for_snr(params["snr_db"], peak, config.background_e, config.read_noise_e)
-    expected = expected_electrons(intensity, signal, config.background_e)
+    background = params["background_e"]
+    read_e = effective_read_noise(params["raw_read_noise_e"], config.adc)
+    signal = photons_for_snr(params["snr_db"], peak, background, read_e)
+    expected = expected_electrons(intensity, signal, background)
     windows = np.empty(expected.shape, dtype=np.float32)
     for k, rng in enumerate(rngs):
-        counts = shot_noise(expected[k], rng)
-        # float32 holds the counts (integers < 2^24) exactly and the read-noise part to ~1e-7 relative.
-        windows[k] = read_noise(counts, config.read_noise_e, rng).astype(np.float32)
+        if config.adc is None:
+            counts = shot_noise(expected[k], rng)
+            # float32 holds the counts (integers < 2^24) exactly and the read-noise part to ~1e-7 relative.
+            windows[k] = read_noise(counts, params["raw_read_noise_e"][k], rng).astype(np.float32)
+        else:
+            gain, _, offset = config.adc
+            codes = detector_of(float(params["raw_read_noise_e"][k]), config.adc)(expected[k], rng)
+            # Codes are integers < 2^24 and (code - offset) * gain is exact in float64; float32 keeps
+            # it to ~1e-7 relative.
+            windows[k] = ((codes - offset) * gain).astype(np.float32)
     cog_xy = cog(windows)
+    extra = {} if "azimuth_rad" not in params else {"azimuth_rad": params["azimuth_rad"]}
     return {
         "index": indices,
         "windows": windows,
@@ -93,8 +118,9 @@ def make_samples(config: DatasetConfig, indices: np.ndarray, model: SpotModel | 
         "seidel": params["seidel"],
         "snr_db": params["snr_db"],
         "signal_e": signal,
-        "background_e": np.full(indices.size, float(config.background_e)),
-        "read_noise_e": np.full(indices.size, float(config.read_noise_e)),
+        "background_e": np.asarray(background, dtype=np.float64),
+        "read_noise_e": np.asarray(read_e, dtype=np.float64),
+        **extra,
         "peak_fraction": peak,
         "energy_in_window": intensity.sum(axis=(1, 2)),
         "spot_rms_radius_px": _rms_radius(intensity),
@@ -117,18 +143,24 @@ def spot_model(config: DatasetConfig) -> SpotModel:
                      stop=config.stop, numerics=config.numerics)
 
 
-def generate(config: DatasetConfig, out_dir: str | Path, progress: bool = True) -> dict:
+def generate(config: DatasetConfig, out_dir: str | Path, progress: bool = True, overwrite: bool = False) -> dict:
     """Write all shards, ``manifest.json`` and ``summary.json`` into ``out_dir``; return the summary.
 
     ``manifest.json`` depends only on the configuration (same seed, same bytes); timings go to
-    ``summary.json``.
+    ``summary.json``. The folder is checked and marked first (:mod:`simulator.dataset.manifest`): one
+    holding another data set is refused unless ``overwrite`` (which deletes that set's files), the
+    manifest says ``"complete": false`` until the last shard is written, and shards of an earlier set
+    that the new manifest does not list are deleted at the end.
     """
     from tqdm import tqdm
 
     from .. import __version__
 
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    identity = {"format": FORMAT, "software_version": __version__, "n": config.n, "seed": config.seed,
+                "config": config.to_dict()}
+    prepare_folder(out, identity, overwrite)
+    begin(out, identity)
     model = spot_model(config)
     splits = split_indices(config)
     files, stats = [], []
@@ -161,11 +193,11 @@ def generate(config: DatasetConfig, out_dir: str | Path, progress: bool = True) 
                   "background_e": "e- per pixel", "read_noise_e": "e- rms"},
         "files": files,
     }
-    write_json_atomic(out / "manifest.json", manifest)
     summary = summarize({k: np.concatenate([s[k] for s in stats]) for k in stats[0]})
     summary.update({"generation_seconds": seconds, "spots_per_second": config.n / seconds,
                     "numerics": config.to_dict()["numerics"], "n": config.n})
     write_json_atomic(out / "summary.json", summary)
+    finish(out, manifest)  # "complete": true, written last
     return summary
 
 

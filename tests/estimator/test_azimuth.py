@@ -114,8 +114,9 @@ def test_window_frame_seidel_rejects_other_azimuths_naming_them():
         window_frame_seidel(np.ones((1, 4)), [0.0])
 
 
-def test_network_takes_rotated_priors_in_the_window_frame(tmp_path):
-    """At azimuth pi the window-frame prior is (S1, -S2, S3, S4, -S5): the network must see exactly that."""
+def test_paper_network_takes_rotated_priors_in_the_window_frame(tmp_path):
+    """At azimuth pi the window-frame prior is (S1, -S2, S3, S4, -S5): the paper's network must see exactly
+    that, and refuses azimuths its five numbers cannot express."""
     torch = pytest.importorskip("torch")
     torch.set_num_threads(1)
     from estimator.net.checkpoint import save_checkpoint
@@ -127,7 +128,7 @@ def test_network_takes_rotated_priors_in_the_window_frame(tmp_path):
     save_checkpoint({"format": 1, "model": model.state_dict(), "net_config": NetConfig().to_dict(),
                      "normalisation": {"image_mean": 0.1, "image_std": 0.2, "seidel_scale_rad": 4 * np.pi,
                                        "bias_scale_px": 2.0}, "manifest_hash": "0" * 64, "epoch": 0}, path)
-    est = estimator.get("net", checkpoint=path)
+    est = estimator.get("net-paper", checkpoint=path)
     rng = np.random.default_rng(5)
     windows = rng.uniform(0, 100, (3, 32, 32))
     seidel = rng.uniform(-4, 4, (3, 5))
