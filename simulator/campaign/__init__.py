@@ -6,10 +6,12 @@ randomness a renderer may use for frame ``i``.  ``simulator.campaign.cluster.das
 campaign over Dask.
 """
 from simulator.campaign.engine import CampaignSummary, render_and_write, run_campaign, verify_campaign
+from simulator.campaign.lease import CampaignLockedError, LeaseLostError
 from simulator.campaign.manifest import (
     MANIFEST_NAME,
     CampaignIdentity,
     CampaignMismatchError,
+    ForeignFileError,
     FrameRecord,
     Manifest,
     frame_name,
@@ -19,9 +21,12 @@ from simulator.campaign.rng import frame_rng
 __all__ = [
     "MANIFEST_NAME",
     "CampaignIdentity",
+    "CampaignLockedError",
     "CampaignMismatchError",
     "CampaignSummary",
+    "ForeignFileError",
     "FrameRecord",
+    "LeaseLostError",
     "Manifest",
     "frame_name",
     "frame_rng",

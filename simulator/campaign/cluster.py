@@ -29,7 +29,8 @@ def dask_executor(address: str | None = None, n_workers: int = 2,
     ----------
     address
         Scheduler address of an existing cluster; ``None`` starts a ``LocalCluster`` of worker
-        processes (started with ``spawn``, so Dr.Jit's threads are never forked) for the duration.
+        processes (started with ``spawn``, so Dr.Jit's threads are never forked) for the duration,
+        listening on 127.0.0.1 only.
     n_workers, threads_per_worker
         Size of the local cluster (ignored with ``address``); one thread per worker keeps renderers
         that are not thread-safe correct.
@@ -50,7 +51,7 @@ def dask_executor(address: str | None = None, n_workers: int = 2,
         if address is None:
             cluster = stack.enter_context(LocalCluster(
                 n_workers=n_workers, threads_per_worker=threads_per_worker, processes=True,
-                dashboard_address=None))
+                host="127.0.0.1", dashboard_address=None))
             client = stack.enter_context(Client(cluster))
         else:
             client = stack.enter_context(Client(address))

@@ -4,7 +4,14 @@ Each frame is rendered by ``render_frame(i) -> (image, truth)`` and written by t
 it (so EXR encoding runs in parallel too) to ``DIR/frame_XXXXXX.exr`` atomically; the driver process alone
 writes ``DIR/manifest.json`` (:mod:`simulator.campaign.manifest`) after every finished frame.  A rerun
 skips the frames whose file matches its recorded SHA-256 and redoes every other one (missing, corrupt,
-truncated, or left as a temporary file by a crash).
+truncated, or left as a temporary file by a crash).  An unrecorded frame file is adopted only when the
+checksum sealed into its own header matches its content; a file the campaign did not write is never
+overwritten (:class:`~simulator.campaign.manifest.ForeignFileError`).
+
+The driver holds the folder (:mod:`simulator.campaign.lease`) and its pool workers die with it: each
+worker asks the kernel for SIGKILL when its parent dies (``prctl(PR_SET_PDEATHSIG)`` on Linux), watches
+its parent from a thread as well, and checks that its driver still holds the folder before renaming a
+frame into place.
 
 ``render_frame`` must draw all its randomness from ``frame_rng(seed, i)``: then frame ``i`` is the same
 file whatever order, process or machine renders it, and serial, process-pool and Dask runs give
@@ -13,21 +20,25 @@ byte-identical folders.
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
-import fcntl
+import ctypes
 import multiprocessing
 import os
-from collections.abc import Callable, Iterator, Mapping
+import signal
+import sys
+import threading
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from tqdm import tqdm
 
+from simulator.campaign.lease import LOCK_NAME, check_lease, hold_folder
 from simulator.campaign.manifest import (
     MAX_FRAMES,
     CampaignIdentity,
     CampaignMismatchError,
+    ForeignFileError,
     FrameRecord,
     Manifest,
     file_sha256,
@@ -36,7 +47,9 @@ from simulator.campaign.manifest import (
 from simulator.io import (
     FrameFormatError,
     compression_name,
+    frame_checksum,
     read_frame,
+    read_truth,
     remove_partials,
     software_version,
     write_frame,
@@ -45,8 +58,13 @@ from simulator.io import (
 __all__ = ["CampaignSummary", "render_and_write", "run_campaign", "verify_campaign"]
 
 RenderFrame = Callable[[int], tuple[Any, Mapping[str, Any]]]
-_LOCK_NAME = ".campaign.lock"
+_LOCK_NAME = LOCK_NAME
+_PR_SET_PDEATHSIG = 1
+_WATCH_S = 0.5
 _worker_render: RenderFrame | None = None
+# Executor (Dask) workers: the run's render_frame, kept between its tasks so its lazy state (spot model,
+# kernels) is built once per worker process rather than once per frame.
+_cached_render: tuple[str, RenderFrame] | None = None
 
 
 @dataclass(frozen=True)
@@ -55,9 +73,9 @@ class CampaignSummary:
 
     ``rendered`` lists every frame rendered in this call; ``redone`` the subset whose file was there
     but missing from the manifest, corrupt, truncated or left partial by a crash; ``skipped`` the frames
-    already complete; ``adopted`` the complete, readable frames of this campaign found on disk without a
-    manifest entry (recorded, not re-rendered).  ``partials_removed`` names the final files whose
-    leftover temporary files were deleted.
+    already complete; ``adopted`` the frames of this campaign found on disk without a manifest entry
+    whose sealed checksum matches their content (recorded, not re-rendered).  ``partials_removed``
+    names the final files whose leftover temporary files were deleted.
     """
 
     out_dir: Path
@@ -83,12 +101,15 @@ def _stamp(truth: Any, identity: CampaignIdentity, index: int) -> dict[str, Any]
 
 
 def render_and_write(render_frame: RenderFrame, index: int, out_dir: str | os.PathLike,
-                     identity: CampaignIdentity) -> FrameRecord:
+                     identity: CampaignIdentity, lease: str | None = None) -> FrameRecord:
     """Render frame ``index``, stamp the campaign identity into its truth and write it atomically.
 
     This is the unit of work sent to a process pool or a Dask worker; the worker must see ``out_dir``
     (a shared file system on a cluster).  Truth fields ``scene_hash``, ``seed``, ``frame_index`` and
-    ``software_version`` are filled in; if ``render_frame`` already set one, it must agree.
+    ``software_version`` are filled in; if ``render_frame`` already set one, it must agree.  With a
+    ``lease`` (the driver's token, :func:`simulator.campaign.lease.hold_folder`) the frame is renamed
+    into place only while that driver still holds the folder; otherwise
+    :class:`~simulator.campaign.lease.LeaseLostError` is raised and nothing is written.
     """
     result = render_frame(index)
     if not isinstance(result, tuple) or len(result) != 2:
@@ -96,48 +117,105 @@ def render_and_write(render_frame: RenderFrame, index: int, out_dir: str | os.Pa
     image, truth = result
     name = frame_name(index)
     path = Path(out_dir) / name
+    guard = None if lease is None else (lambda tmp: check_lease(out_dir, lease, tmp))
     sha = write_frame(path, image, _stamp(truth, identity, index), channel=identity.channel,
-                      compression=identity.compression)
+                      compression=identity.compression, before_replace=guard)
     return FrameRecord(index=index, file=name, sha256=sha, bytes=path.stat().st_size)
 
 
-def _init_worker(render_frame: RenderFrame) -> None:
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _die_with_driver(driver_pid: int) -> None:
+    """Make this worker process exit as soon as its parent or the driver ``driver_pid`` is gone."""
+    parent = os.getppid()
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+
+    def orphaned() -> bool:
+        return os.getppid() != parent or not _alive(driver_pid)
+
+    if orphaned():  # the driver died before the prctl above took effect
+        os._exit(1)
+
+    def watch() -> None:
+        while not orphaned():
+            threading.Event().wait(_WATCH_S)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="campaign-driver-watch", daemon=True).start()
+
+
+def _init_worker(render_frame: RenderFrame, driver_pid: int | None = None) -> None:
     global _worker_render
+    # Ctrl-C goes to the whole process group: the driver handles it (records finished frames, then
+    # shuts the pool down); the workers only finish their frame.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if driver_pid is not None:
+        _die_with_driver(driver_pid)
     _worker_render = render_frame
 
 
-def _pool_task(index: int, out_dir: str, identity: CampaignIdentity) -> FrameRecord:
+def _pool_task(index: int, out_dir: str, identity: CampaignIdentity, lease: str | None = None) -> FrameRecord:
     if _worker_render is None:
         raise RuntimeError("process-pool worker started without its render_frame")
-    return render_and_write(_worker_render, index, out_dir, identity)
+    return render_and_write(_worker_render, index, out_dir, identity, lease)
 
 
-@contextlib.contextmanager
-def _folder_lock(folder: Path) -> Iterator[None]:
-    with open(folder / _LOCK_NAME, "a") as fh:
-        try:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError as exc:
-            raise RuntimeError(f"another campaign run holds {str(folder)!r}; one driver per folder") from exc
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+def _executor_task(render_frame: RenderFrame, index: int, out_dir: str, identity: CampaignIdentity,
+                   lease: str) -> FrameRecord:
+    """One frame on an executor's worker, reusing the run's first ``render_frame`` copy in this process."""
+    global _cached_render
+    if _cached_render is None or _cached_render[0] != lease:
+        _cached_render = (lease, render_frame)
+    return render_and_write(_cached_render[1], index, out_dir, identity, lease)
 
 
-def _adoptable(path: Path, identity: CampaignIdentity, index: int) -> bool:
-    """Whether an unrecorded file is a complete frame of this campaign; raise if another campaign's."""
+def _unrecorded_is_adoptable(path: Path, identity: CampaignIdentity, index: int) -> bool:
+    """Whether a frame file without a manifest entry is provably complete and this campaign's.
+
+    ``True`` when its sealed checksum matches its content; ``False`` (redo it) when it is this
+    campaign's frame but damaged, without a seal (written before seals existed) or another index's.
+
+    Raises
+    ------
+    ForeignFileError
+        If the file is not a frame of this project (not OpenEXR, or no truth header).
+    CampaignMismatchError
+        If it is a frame of another campaign.
+    """
     try:
-        _, truth = read_frame(path, channel=identity.channel)
-    except FrameFormatError:
-        return False
+        truth = read_truth(path)
+    except FrameFormatError as exc:
+        raise ForeignFileError(
+            f"{str(path)!r} is in the way and was not written by a doublespot campaign ({exc}); it is left "
+            "untouched and nothing was rendered. Move it away or use another folder.") from exc
     theirs = {key: truth.get(key) for key in ("scene_hash", "seed", "software_version")}
     ours = {"scene_hash": identity.scene_hash, "seed": identity.seed,
             "software_version": identity.software_version}
-    if theirs != ours or truth.get("frame_index") != index:
+    if theirs != ours:
         raise CampaignMismatchError(
             f"{str(path)!r} is frame {truth.get('frame_index')!r} of another campaign ({theirs}); this run "
             f"is {ours}, frame {index}. Nothing was changed; use a new folder.")
+    if truth.get("frame_index") != index:
+        return False  # another frame of this campaign under this name: re-rendering it loses nothing
+    try:
+        if frame_checksum(path) is None:
+            return False
+        read_frame(path, channel=identity.channel)  # decodes the pixels and checks the seal
+    except FrameFormatError:
+        return False
     return True
 
 
@@ -165,19 +243,27 @@ def _validate(n_frames: Any, start: Any, workers: Any, scene_hash: Any, seed: An
 
 def _plan(manifest: Manifest, out: Path, identity: CampaignIdentity, indices: range,
           ) -> tuple[list[int], list[int], list[int], list[FrameRecord]]:
-    """Sort the requested frames into skipped, to render, redone (subset) and adopted records."""
+    """Sort the requested frames into skipped, to render, redone (subset) and adopted records.
+
+    A recorded frame whose file differs from its checksum is redone (the campaign wrote that name); an
+    unrecorded file is adopted, redone or refused by :func:`_unrecorded_is_adoptable`.  Nothing is
+    changed here, so a refusal leaves the folder as it was.
+    """
     skipped, todo, redone, adopted = [], [], [], []
     for index in indices:
         name = frame_name(index)
         path = out / name
         entry = manifest.frames.get(name)
-        if not path.is_file():
+        if not os.path.lexists(path):
             if entry is not None:
                 redone.append(index)
             todo.append(index)
+        elif not path.is_file():
+            raise ForeignFileError(f"{str(path)!r} is in the way and is not a regular file; it is left "
+                                   "untouched and nothing was rendered. Move it away or use another folder.")
         elif entry is not None and file_sha256(path) == entry["sha256"]:
             skipped.append(index)
-        elif entry is None and _adoptable(path, identity, index):
+        elif entry is None and _unrecorded_is_adoptable(path, identity, index):
             adopted.append(FrameRecord(index, name, file_sha256(path), path.stat().st_size))
         else:
             redone.append(index)
@@ -246,10 +332,13 @@ def run_campaign(render_frame: RenderFrame, n_frames: int, out_dir: str | os.Pat
     ------
     CampaignMismatchError
         If ``out_dir`` holds another campaign's manifest or frames (nothing is changed).
+    ForeignFileError
+        If a frame's name in ``out_dir`` is taken by a file no doublespot campaign wrote (nothing is
+        changed).
     ValueError
         For invalid arguments (named with their value and allowed range).
-    RuntimeError
-        If another run holds the folder.
+    CampaignLockedError
+        If another run holds the folder (an ``OSError`` and, as before, a ``RuntimeError``).
     Exception
         Whatever ``render_frame`` raised; the frames finished before it are recorded and the manifest's
         status is ``"interrupted"``, so a rerun resumes.
@@ -261,7 +350,7 @@ def run_campaign(render_frame: RenderFrame, n_frames: int, out_dir: str | os.Pat
                                 channel=channel, compression=compression_name(compression))
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    with _folder_lock(out):
+    with hold_folder(out) as lease:
         manifest = Manifest.load(out)
         if manifest is None:
             manifest = Manifest(identity)
@@ -293,13 +382,14 @@ def run_campaign(render_frame: RenderFrame, n_frames: int, out_dir: str | os.Pat
                 for index in todo:
                     done(render_and_write(render_frame, index, out, identity))
             elif executor is not None:
-                _run_parallel(lambda i: executor.submit(render_and_write, render_frame, i, str(out), identity),
-                              todo, done)
+                _run_parallel(lambda i: executor.submit(_executor_task, render_frame, i, str(out), identity,
+                                                        lease), todo, done)
             elif todo:
                 with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)),
                                             mp_context=multiprocessing.get_context(mp_context),
-                                            initializer=_init_worker, initargs=(render_frame,)) as pool:
-                    _run_parallel(lambda i: pool.submit(_pool_task, i, str(out), identity), todo, done)
+                                            initializer=_init_worker,
+                                            initargs=(render_frame, os.getpid())) as pool:
+                    _run_parallel(lambda i: pool.submit(_pool_task, i, str(out), identity, lease), todo, done)
         except BaseException:
             manifest.status = "interrupted"
             manifest.save(out)

@@ -33,6 +33,7 @@ __all__ = [
     "MAX_FRAMES",
     "CampaignIdentity",
     "CampaignMismatchError",
+    "ForeignFileError",
     "FrameRecord",
     "Manifest",
     "file_sha256",
@@ -48,6 +49,10 @@ _PATTERN = "frame_{index:06d}.exr"
 
 class CampaignMismatchError(ValueError):
     """A folder already holds (part of) a campaign with another identity."""
+
+
+class ForeignFileError(FileExistsError):
+    """A file no doublespot campaign wrote holds a frame's name; it is never overwritten or deleted."""
 
 
 def frame_name(index: int) -> str:

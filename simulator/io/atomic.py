@@ -4,8 +4,9 @@ The bytes go to a temporary file in the destination folder (same file system, so
 are flushed and ``fsync``-ed, and the temporary file is renamed over the final name with
 :func:`os.replace`; the folder is then ``fsync``-ed so the rename itself survives a power cut.  A crash
 at any point leaves either the old file (or none) or the complete new one under the final name; what it
-can leave behind is a temporary file whose name :func:`is_partial_name` recognises, which
-:func:`remove_partials` clears.
+can leave behind is a temporary file ``.doublespot-NAME.XXXX.partial`` whose name :func:`is_partial_name`
+recognises, which :func:`remove_partials` clears.  The ``.doublespot-`` prefix is the project's own, so
+a user's ``.notes.old.partial`` is never taken for one.
 """
 from __future__ import annotations
 
@@ -13,24 +14,31 @@ import contextlib
 import hashlib
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
-__all__ = ["PARTIAL_SUFFIX", "atomic_write_bytes", "file_sha256", "write_json_and_markdown", "is_partial_name", "partial_target", "remove_partials"]
+__all__ = ["PARTIAL_PREFIX", "PARTIAL_SUFFIX", "atomic_write_bytes", "file_sha256", "write_json_and_markdown",
+           "is_partial_name", "partial_target", "remove_partials"]
 
+PARTIAL_PREFIX = ".doublespot-"
 PARTIAL_SUFFIX = ".partial"
 _FILE_MODE = 0o644
 
 
 def is_partial_name(name: str) -> bool:
-    """Whether ``name`` (a bare file name) is a temporary file left by :func:`atomic_write_bytes`."""
-    return name.startswith(".") and name.endswith(PARTIAL_SUFFIX) and name.count(".") >= 3
+    """Whether ``name`` (a bare file name) is a temporary file left by :func:`atomic_write_bytes`:
+    ``.doublespot-NAME.XXXX.partial`` with a non-empty ``NAME`` and ``XXXX``."""
+    if not (name.startswith(PARTIAL_PREFIX) and name.endswith(PARTIAL_SUFFIX)):
+        return False
+    target, dot, random = name[len(PARTIAL_PREFIX):-len(PARTIAL_SUFFIX)].rpartition(".")
+    return bool(target and dot and random)
 
 
 def partial_target(name: str) -> str:
-    """The final file name a temporary file ``.NAME.XXXX.partial`` was going to become."""
+    """The final file name a temporary file ``.doublespot-NAME.XXXX.partial`` was going to become."""
     if not is_partial_name(name):
         raise ValueError(f"name={name!r} is not a temporary file of an atomic write")
-    return name[1:-len(PARTIAL_SUFFIX)].rsplit(".", 1)[0]
+    return name[len(PARTIAL_PREFIX):-len(PARTIAL_SUFFIX)].rpartition(".")[0]
 
 
 def _fsync_dir(folder: Path) -> None:
@@ -41,7 +49,8 @@ def _fsync_dir(folder: Path) -> None:
         os.close(fd)
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
+def atomic_write_bytes(path: str | os.PathLike, data: bytes,
+                       before_replace: Callable[[Path], None] | None = None) -> None:
     """Write ``data`` to ``path`` atomically (temporary file + fsync + :func:`os.replace`).
 
     Parameters
@@ -51,6 +60,10 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
         content is complete on disk.
     data
         The complete file content.
+    before_replace
+        Called with the temporary file's path once its content is on disk, just before the rename; if
+        it raises, the temporary file is deleted, ``path`` is left as it was and the exception
+        propagates (a campaign worker checks here that its driver still holds the folder).
 
     Raises
     ------
@@ -59,13 +72,15 @@ def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
     """
     path = Path(path)
     folder = path.parent if str(path.parent) else Path(".")
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=PARTIAL_SUFFIX, dir=folder)
+    fd, tmp = tempfile.mkstemp(prefix=f"{PARTIAL_PREFIX}{path.name}.", suffix=PARTIAL_SUFFIX, dir=folder)
     try:
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
             fh.flush()
             os.fsync(fh.fileno())
         os.chmod(tmp, _FILE_MODE)
+        if before_replace is not None:
+            before_replace(Path(tmp))
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -78,7 +93,8 @@ def remove_partials(folder: str | os.PathLike) -> list[str]:
     """Delete the temporary files that interrupted atomic writes left in ``folder``.
 
     Returns the sorted names of the final files they were meant to become.  Only names matching the
-    pattern of :func:`atomic_write_bytes` (``.NAME.XXXX.partial``) are touched.
+    pattern of :func:`atomic_write_bytes` (``.doublespot-NAME.XXXX.partial``) are touched; temporary
+    files of versions before that prefix (``.NAME.XXXX.partial``) are left alone, as are users' files.
     """
     folder = Path(folder)
     targets = []

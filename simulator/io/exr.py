@@ -2,7 +2,14 @@
 
 A frame file is a single-part scanline OpenEXR image with one FLOAT channel (default ``"Y"``, which
 other readers such as Mitsuba's ``Bitmap`` take as a luminance image) indexed ``[row, col]``, and a
-string attribute :data:`TRUTH_ATTRIBUTE` holding the truth JSON of :mod:`simulator.io.truth`.
+string attribute :data:`TRUTH_ATTRIBUTE` holding the truth JSON of :mod:`simulator.io.truth`, and a
+string attribute :data:`CHECKSUM_ATTRIBUTE` that seals the content: ``"crc32:XXXXXXXX"``, the CRC-32 of
+the channel name, the image shape, that truth JSON and the float32 pixels (:func:`content_checksum`).
+:func:`read_frame` recomputes it, so a frame whose pixels or truth changed after writing is refused even
+when it still decodes, and a campaign adopts an unrecorded frame only when its seal holds.  CRC-32 (7 ms
+on a 2048 x 2048 frame, against 56 ms for SHA-256) catches every burst of up to 32 flipped bits and
+misses other accidental damage once in 4e9; it guards against accidents, not forgery.  Frames written
+before the seal existed have no such attribute and read as before.
 
 Only lossless compressions are accepted.  DWAA/DWAB are lossy (they were seen to change noisy pixels
 by 30 to 46 DN), PXR24 rounds float32 to 24 bits, and B44/B44A are lossy for half data; all are
@@ -15,7 +22,9 @@ from __future__ import annotations
 import hashlib
 import io
 import os
-from collections.abc import Mapping
+import zlib
+from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -26,6 +35,7 @@ from simulator.io.truth import truth_from_json, truth_to_json
 
 __all__ = [
     "TRUTH_ATTRIBUTE",
+    "CHECKSUM_ATTRIBUTE",
     "LOSSLESS_COMPRESSIONS",
     "FrameFormatError",
     "compression_name",
@@ -33,9 +43,13 @@ __all__ = [
     "write_frame",
     "read_frame",
     "read_truth",
+    "content_checksum",
+    "frame_checksum",
 ]
 
 TRUTH_ATTRIBUTE = "doublespot_truth"
+CHECKSUM_ATTRIBUTE = "doublespot_checksum"
+_CHECKSUM_TAG = b"doublespot-frame-content\0"
 LOSSLESS_COMPRESSIONS: dict[str, OpenEXR.Compression] = {
     "ZIP": OpenEXR.ZIP_COMPRESSION,
     "PIZ": OpenEXR.PIZ_COMPRESSION,
@@ -88,24 +102,41 @@ def _image(image: Any) -> np.ndarray:
     return array
 
 
+def content_checksum(pixels: np.ndarray, truth_json: str, channel: str) -> str:
+    """The seal :func:`encode_frame` stores in :data:`CHECKSUM_ATTRIBUTE`: ``"crc32:XXXXXXXX"``.
+
+    CRC-32 over a fixed tag, the channel name, the shape ``"ROWSxCOLS"``, the truth JSON text exactly
+    as stored, and the pixels as little-endian float32 in C order.
+    """
+    array = np.ascontiguousarray(pixels, dtype="<f4")
+    crc = zlib.crc32(_CHECKSUM_TAG)
+    crc = zlib.crc32(f"{channel}\0{array.shape[0]}x{array.shape[1]}\0".encode(), crc)
+    crc = zlib.crc32(truth_json.encode() + b"\0", crc)
+    crc = zlib.crc32(array, crc)
+    return f"crc32:{crc:08x}"
+
+
 def encode_frame(image: Any, truth: Mapping[str, Any], channel: str = "Y",
                  compression: str | OpenEXR.Compression = "ZIP") -> bytes:
     """Encode a frame as the bytes of an OpenEXR file (see :func:`write_frame` for the parameters)."""
     if not isinstance(channel, str) or not channel:
         raise ValueError(f"channel={channel!r} must be a non-empty str")
+    text = truth_to_json(truth)
+    pixels = _image(image)
     header = {
         "compression": LOSSLESS_COMPRESSIONS[compression_name(compression)],
         "type": OpenEXR.scanlineimage,
-        TRUTH_ATTRIBUTE: truth_to_json(truth),
+        TRUTH_ATTRIBUTE: text,
+        CHECKSUM_ATTRIBUTE: content_checksum(pixels, text, channel),
     }
-    pixels = _image(image)
     buffer = io.BytesIO()
     OpenEXR.File(header, {channel: pixels}).write(buffer)
     return buffer.getvalue()
 
 
 def write_frame(path: str | os.PathLike, image: Any, truth: Mapping[str, Any], channel: str = "Y",
-                compression: str | OpenEXR.Compression = "ZIP") -> str:
+                compression: str | OpenEXR.Compression = "ZIP",
+                before_replace: Callable[[Path], None] | None = None) -> str:
     """Write a frame to ``path`` atomically and return the SHA-256 (hex) of the bytes written.
 
     Parameters
@@ -125,6 +156,9 @@ def write_frame(path: str | os.PathLike, image: Any, truth: Mapping[str, Any], c
     compression
         A lossless OpenEXR compression, by name (``"ZIP"``, ``"PIZ"``, ``"ZIPS"``, ``"RLE"``,
         ``"NONE"``) or as ``OpenEXR.Compression``.
+    before_replace
+        Passed to :func:`simulator.io.atomic_write_bytes`: called with the temporary file just before
+        it is renamed into place; raising there leaves ``path`` untouched.
 
     Raises
     ------
@@ -133,7 +167,7 @@ def write_frame(path: str | os.PathLike, image: Any, truth: Mapping[str, Any], c
         channel name, or invalid truth.
     """
     data = encode_frame(image, truth, channel=channel, compression=compression)
-    atomic_write_bytes(path, data)
+    atomic_write_bytes(path, data, before_replace=before_replace)
     return hashlib.sha256(data).hexdigest()
 
 
@@ -146,12 +180,26 @@ def _open(path: str | os.PathLike, header_only: bool) -> OpenEXR.File:
         raise FrameFormatError(f"{os.fspath(path)!r} is not a readable OpenEXR file: {exc}") from exc
 
 
-def _truth(exr: OpenEXR.File, path: str | os.PathLike) -> dict[str, Any]:
+def _truth_text(exr: OpenEXR.File, path: str | os.PathLike) -> str:
     try:
-        text = exr.header()[TRUTH_ATTRIBUTE]
-    except (KeyError, ValueError, RuntimeError) as exc:
+        header = exr.header()
+    except (ValueError, RuntimeError) as exc:
+        # OpenEXR opens a file whose pixel data ends early, but then holds no readable part.
+        raise FrameFormatError(f"{os.fspath(path)!r} is truncated or corrupt: OpenEXR cannot read its "
+                               f"header and pixel data ({exc})") from exc
+    try:
+        text = header[TRUTH_ATTRIBUTE]
+    except KeyError as exc:
         raise FrameFormatError(f"{os.fspath(path)!r} has no {TRUTH_ATTRIBUTE!r} header attribute; "
                                "it was not written by write_frame") from exc
+    if not isinstance(text, str):
+        raise FrameFormatError(f"{os.fspath(path)!r}: header {TRUTH_ATTRIBUTE!r} is not a string")
+    return text
+
+
+def _truth(exr: OpenEXR.File, path: str | os.PathLike, text: str | None = None) -> dict[str, Any]:
+    if text is None:
+        text = _truth_text(exr, path)
     try:
         return truth_from_json(text)
     except ValueError as exc:
@@ -172,7 +220,19 @@ def read_truth(path: str | os.PathLike) -> dict[str, Any]:
     return _truth(_open(path, header_only=True), path)
 
 
-def read_frame(path: str | os.PathLike, channel: str | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+def frame_checksum(path: str | os.PathLike) -> str | None:
+    """The seal stored in the frame at ``path`` (:data:`CHECKSUM_ATTRIBUTE`), ``None`` if it has none.
+
+    Only the header is read.  Raises like :func:`read_truth`.
+    """
+    exr = _open(path, header_only=True)
+    _truth_text(exr, path)
+    value = exr.header().get(CHECKSUM_ATTRIBUTE)
+    return value if isinstance(value, str) else None
+
+
+def read_frame(path: str | os.PathLike, channel: str | None = None, verify: bool = True,
+               ) -> tuple[np.ndarray, dict[str, Any]]:
     """Read a frame written by :func:`write_frame`.
 
     Parameters
@@ -181,6 +241,9 @@ def read_frame(path: str | os.PathLike, channel: str | None = None) -> tuple[np.
         The ``.exr`` file.
     channel
         Channel to return; ``None`` takes the file's only channel.
+    verify
+        Recompute the frame's seal (:data:`CHECKSUM_ATTRIBUTE`) when it has one and refuse the frame if
+        it does not match (the default); frames without a seal are read unchecked.
 
     Returns
     -------
@@ -194,11 +257,12 @@ def read_frame(path: str | os.PathLike, channel: str | None = None) -> tuple[np.
     FileNotFoundError
         If there is no file at ``path``.
     FrameFormatError
-        If the file is not a complete OpenEXR image, lacks the channel or the truth, or its channel
-        is not floating point.
+        If the file is not a complete OpenEXR image, lacks the channel or the truth, its channel is
+        not floating point, or (with ``verify``) its pixels or truth do not match its seal.
     """
     exr = _open(path, header_only=False)
-    truth = _truth(exr, path)
+    text = _truth_text(exr, path)
+    truth = _truth(exr, path, text)
     try:
         channels = exr.channels()
     except (RuntimeError, ValueError) as exc:
@@ -213,4 +277,12 @@ def read_frame(path: str | os.PathLike, channel: str | None = None) -> tuple[np.
     if pixels is None or pixels.ndim != 2 or not np.issubdtype(pixels.dtype, np.floating):
         raise FrameFormatError(f"{os.fspath(path)!r}: channel {channel!r} is not a 2-D floating-point "
                                "image")
-    return np.ascontiguousarray(pixels, dtype=np.float32), truth
+    image = np.ascontiguousarray(pixels, dtype=np.float32)
+    stored = exr.header().get(CHECKSUM_ATTRIBUTE) if verify else None
+    if stored is not None:
+        actual = content_checksum(image, text, channel)
+        if stored != actual:
+            raise FrameFormatError(f"{os.fspath(path)!r}: its content does not match its seal "
+                                   f"({CHECKSUM_ATTRIBUTE} {stored!r}, computed {actual!r}); the pixels "
+                                   "or the truth changed after it was written")
+    return image, truth

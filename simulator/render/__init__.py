@@ -17,6 +17,7 @@ _EXPORTS = {
     "window_origins": "placement", "place_windows": "placement",
     "apply_detector": "detector", "frame_shot_noise": "shot", "flat_poisson": "shot",
     "frame_truth": "truth",
+    "FrameTooLargeError": "memory", "check_frame_memory": "memory",
 }
 __all__ = sorted(_EXPORTS)
 

@@ -33,6 +33,7 @@ from ..geometry import TraceResult, trace
 from ..optics import Numerics, SpotModel
 from ..scene import Scene, load_scene
 from .detector import apply_detector
+from .memory import check_frame_memory
 from .placement import place_windows, window_origins
 from .pointing import FrameTilts, draw_tilts
 from .truth import frame_truth
@@ -93,6 +94,7 @@ class FrameRenderer:
         self.noise = DetectorNoise.from_tables(scene.detector_noise_tables())
         self.window = scene.psf.window_px
         self._model: SpotModel | None = None
+        self._memory_checked = False
 
     @classmethod
     def from_file(cls, path: str | Path, overrides: Any = None, numerics: Numerics | None = None
@@ -103,6 +105,7 @@ class FrameRenderer:
     def __getstate__(self) -> dict[str, Any]:
         state = dict(self.__dict__)
         state["_model"] = None
+        state["_memory_checked"] = False
         return state
 
     @property
@@ -155,8 +158,15 @@ class FrameRenderer:
 
     def expected_frame(self, windows: SpotWindows) -> tuple[np.ndarray, np.ndarray]:
         """``(expected_e, lit)``: the spots' expected photo-electrons (float64 ``[row, col]``) and the
-        mask of window pixels; exactly 0 outside the mask."""
+        mask of window pixels; exactly 0 outside the mask.
+
+        The first call in a process checks that a frame fits in the memory available
+        (:func:`.memory.check_frame_memory`, :class:`~.memory.FrameTooLargeError` otherwise).
+        """
         det = self.scene.detector
+        if not getattr(self, "_memory_checked", False):
+            check_frame_memory(det.height_px, det.width_px)
+            self._memory_checked = True
         frame = np.zeros((det.height_px, det.width_px), dtype=np.float64)
         lit = place_windows(frame, windows.intensity, windows.origins, windows.power_e)
         return frame, lit
