@@ -7,6 +7,7 @@ Writes ``render-speed.{json,md}`` (default into ``docs/benchmarks``); the logic 
 Usage::
 
     python scripts/bench_render.py [--frames 10] [--campaign-frames 12] [--scene scenes/wedge-49px.toml]
+    python scripts/bench_render.py --full-sequences     # + both bench sequences end to end, 2 workers
 """
 import sys
 from pathlib import Path

@@ -7,13 +7,21 @@ frame) and ``exr_write`` (:func:`simulator.io.write_frame`: encode, fsync, renam
 which builds the Mitsuba scene and compiles the Dr.Jit kernels, is timed apart as ``first_frame_s``.
 Campaign throughput is the wall time of :func:`simulator.campaign.run_campaign` into a fresh folder,
 start-up of the worker processes included.
+
+``--full-sequences`` also renders both bench sequences end to end (``scenes/wedge-49px.toml``, 1738
+frames, and ``scenes/wedge-115px.toml``, 1797 frames) with 2 workers and reports their measured wall
+time, frames per second, the workers' CPU time and the load average before, during (sampled) and after:
+the whole-sequence figure measured rather than extrapolated. Run it on a quiet machine.
 """
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import resource
+import shutil
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -26,10 +34,12 @@ from ..scene import load_scene
 from .frame import FrameRenderer
 from .truth import frame_truth
 
-__all__ = ["STEPS", "machine_info", "time_frame_steps", "time_campaign", "run_benchmark", "markdown_report",
-           "write_report", "main"]
+__all__ = ["STEPS", "SEQUENCE_SCENES", "machine_info", "time_frame_steps", "time_campaign", "time_sequence",
+           "run_benchmark", "markdown_report", "write_report", "main"]
 
 STEPS = ("pointing", "trace", "spot_windows", "placement", "detector", "exr_write")
+#: The bench sequences ``--full-sequences`` renders end to end (1738 and 1797 frames).
+SEQUENCE_SCENES = ("scenes/wedge-49px.toml", "scenes/wedge-115px.toml")
 
 
 def machine_info() -> dict[str, Any]:
@@ -97,10 +107,60 @@ def time_campaign(scene_path: str | os.PathLike, overrides: list[str], n_frames:
     return result
 
 
+def time_sequence(scene_path: str | os.PathLike, workers: int = 2, out_dir: str | os.PathLike | None = None,
+                  frames: int | None = None, overrides: list[str] | None = None,
+                  load_every_s: float = 10.0) -> dict[str, Any]:
+    """Render a scene's whole sequence (or its first ``frames``) end to end and time it.
+
+    The frames go to the fresh folder ``out_dir`` (kept), or to a temporary folder deleted afterwards.
+    Reports wall time, frames per second, the CPU time of the worker processes (``RUSAGE_CHILDREN``
+    over the run; 0 for ``workers=1``, which renders in this process) and the 1-minute load average
+    before, after and sampled every ``load_every_s`` seconds during the run.
+    """
+    overrides = list(overrides or [])
+    scene = load_scene(scene_path, overrides)
+    n = scene.sequence.frames if frames is None else frames
+    samples: list[float] = []
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.wait(load_every_s):
+            samples.append(os.getloadavg()[0])
+
+    tmp = None if out_dir is not None else tempfile.mkdtemp(prefix="bench_sequence_")
+    folder = Path(out_dir) if out_dir is not None else Path(tmp) / "frames"
+    if folder.exists() and any(folder.iterdir()):
+        raise ValueError(f"out_dir={str(folder)!r} is not empty; the sequence is timed into a fresh folder")
+    sampler = threading.Thread(target=sample, daemon=True)
+    before, cpu0 = machine_info(), resource.getrusage(resource.RUSAGE_CHILDREN)
+    sampler.start()
+    try:
+        run = time_campaign(scene_path, overrides, n, workers, folder)
+    finally:
+        stop.set()
+        sampler.join()
+        cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return {"scene": str(scene_path), "overrides": overrides, "frames": n,
+            "sequence_frames": scene.sequence.frames, "full_sequence": n == scene.sequence.frames,
+            "workers": workers, "wall_s": run["wall_s"], "frames_per_s": run["frames_per_s"],
+            "startup_s": run.get("startup_s"), "steady_frames_per_s": run.get("steady_frames_per_s"),
+            "worker_cpu_s": (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime),
+            "load_before_1_5_15": before["load_average_1_5_15"],
+            "load_during_1min": {"mean": round(float(np.mean(samples)), 2) if samples else None,
+                                 "max": round(max(samples), 2) if samples else None, "samples": len(samples)},
+            "load_after_1_5_15": machine_info()["load_average_1_5_15"]}
+
+
 def run_benchmark(scene_path: str | os.PathLike, frames: int = 10, campaign_frames: int = 12,
                   workers: tuple[int, ...] = (1, 2), overrides: list[str] | None = None,
-                  sequence_frames: int | None = None) -> dict[str, Any]:
-    """Step timings, campaign throughput per worker count and the extrapolated whole-sequence time."""
+                  sequence_frames: int | None = None, full_sequences: tuple[str, ...] = (),
+                  full_workers: int = 2, full_frames: int | None = None,
+                  full_out: str | os.PathLike | None = None) -> dict[str, Any]:
+    """Step timings, campaign throughput per worker count and the extrapolated whole-sequence time;
+    with ``full_sequences`` (scene files) also those sequences rendered end to end (:func:`time_sequence`,
+    ``full_frames`` frames each if given, into ``full_out/<scene stem>`` if given)."""
     overrides = list(overrides or [])
     scene = load_scene(scene_path, overrides)
     sequence = sequence_frames or scene.sequence.frames
@@ -116,6 +176,12 @@ def run_benchmark(scene_path: str | os.PathLike, frames: int = 10, campaign_fram
             run["sequence_s_extrapolated"] = run.get("startup_s", 0.0) + (sequence - k) / rate
             campaigns.append(run)
         result["campaigns"] = campaigns
+    sequences = []
+    for path in full_sequences:
+        out = None if full_out is None else Path(full_out) / Path(path).stem
+        sequences.append(time_sequence(path, full_workers, out, full_frames))
+    if sequences:
+        result["sequences"] = sequences
     result["machine_after"] = machine_info()
     return result
 
@@ -156,6 +222,21 @@ def markdown_report(result: dict[str, Any]) -> str:
               "modification times after that. The whole-sequence times are **extrapolated** as "
               "`start-up + (frames - workers) / steady rate` from these short campaigns, not measured "
               "full runs.", ""]
+    if result.get("sequences"):
+        lines += ["## Whole sequences, measured end to end", "",
+                  "| scene | frames | workers | wall (min) | frames/s | worker CPU (s/frame) | "
+                  "load before | load during (mean, max) | load after |",
+                  "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+        for q in result["sequences"]:
+            during = q["load_during_1min"]
+            frames = str(q["frames"]) + ("" if q["full_sequence"] else f" of {q['sequence_frames']} (partial)")
+            lines.append(f"| `{q['scene']}` | {frames} | {q['workers']} | {q['wall_s'] / 60:.2f} | "
+                         f"{q['frames_per_s']:.2f} | {q['worker_cpu_s'] / q['frames']:.2f} | "
+                         f"{q['load_before_1_5_15']} | {during['mean']}, {during['max']} | "
+                         f"{q['load_after_1_5_15']} |")
+        lines += ["", "Each sequence is one `run_campaign` into a fresh folder, start-up of the workers "
+                  "included (`python scripts/bench_render.py --full-sequences`); load is the 1-minute load "
+                  "average, sampled every 10 s during the run.", ""]
     return "\n".join(lines)
 
 
@@ -166,7 +247,8 @@ def write_report(result: dict[str, Any], json_path: str | os.PathLike, md_path: 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python scripts/bench_render.py [--frames N] [--campaign-frames M] [--scene S] [--out DIR]``."""
+    """``python scripts/bench_render.py [--frames N] [--campaign-frames M] [--scene S] [--out DIR]
+    [--full-sequences [--full-workers K] [--full-frames N] [--full-out DIR]]``."""
     parser = argparse.ArgumentParser(description="Render-speed benchmark (writes render-speed.json and .md)")
     parser.add_argument("--scene", default="scenes/wedge-49px.toml")
     parser.add_argument("--frames", type=int, default=10, help="frames timed step by step (after a warm-up)")
@@ -174,11 +256,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2], help="worker counts to time")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     parser.add_argument("--out", default="docs/benchmarks", help="folder for render-speed.json and .md")
+    parser.add_argument("--full-sequences", action="store_true",
+                        help="also render both bench sequences (1738 and 1797 frames) end to end and report "
+                             "wall time, frames/s and load (quiet machine; ~1 h on 2 cores)")
+    parser.add_argument("--full-workers", type=int, default=2, help="workers of the full sequences (default 2)")
+    parser.add_argument("--full-frames", type=int, default=None, metavar="N",
+                        help="render only the first N frames of each sequence (a quick try; marked partial)")
+    parser.add_argument("--full-out", default=None, metavar="DIR",
+                        help="keep the sequences' frames in DIR/<scene> (default: a temporary folder, deleted)")
     args = parser.parse_args(argv)
-    for name in ("frames", "campaign_frames"):
+    for name in ("frames", "campaign_frames", "full_workers") + (("full_frames",) if args.full_frames is not None else ()):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')}={getattr(args, name)} must be >= 1")
-    result = run_benchmark(args.scene, args.frames, args.campaign_frames, tuple(args.workers), args.overrides)
+    result = run_benchmark(args.scene, args.frames, args.campaign_frames, tuple(args.workers), args.overrides,
+                           full_sequences=SEQUENCE_SCENES if args.full_sequences else (),
+                           full_workers=args.full_workers, full_frames=args.full_frames, full_out=args.full_out)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     write_report(result, out / "render-speed.json", out / "render-speed.md")

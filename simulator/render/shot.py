@@ -23,7 +23,8 @@ import functools
 import numpy as np
 from scipy import stats
 
-__all__ = ["MAX_TABLE_LEVEL", "GUIDE_CELLS", "poisson_inverse_table", "flat_poisson", "frame_shot_noise"]
+__all__ = ["MAX_TABLE_LEVEL", "GUIDE_CELLS", "poisson_inverse_table", "flat_max_count", "flat_poisson",
+           "frame_shot_noise"]
 
 #: Largest flat level (e-) drawn by inversion; its CDF table has about ``level + 10 sqrt(level)`` entries.
 MAX_TABLE_LEVEL = 1.0e4
@@ -55,11 +56,31 @@ def poisson_inverse_table(level_e: float) -> tuple[np.ndarray, np.ndarray]:
     return cdf, guide
 
 
-def flat_poisson(level_e: float, size: int, rng: np.random.Generator) -> np.ndarray:
-    """``size`` Poisson(``level_e``) counts as float64, by inversion of ``size`` raw words (see module notes)."""
+@functools.lru_cache(maxsize=32)
+def _guide32(level_e: float) -> np.ndarray:
+    # Counts below 2**24 are exact in float32; the table's largest is ~level + 40 sqrt(level) + 60.
+    return poisson_inverse_table(level_e)[1].astype(np.float32)
+
+
+def flat_max_count(level_e: float) -> int:
+    """The largest count :func:`flat_poisson` can return for ``level_e`` (the end of its CDF table)."""
+    return 0 if level_e == 0.0 else poisson_inverse_table(float(level_e))[0].size - 1
+
+
+def flat_poisson(level_e: float, size: int, rng: np.random.Generator, dtype=np.float64) -> np.ndarray:
+    """``size`` Poisson(``level_e``) counts by inversion of ``size`` raw words (see module notes).
+
+    ``dtype`` float64 (default) or float32: the same integer counts (exact in both), float32 gathered
+    from a float32 copy of the guide table, which halves the memory traffic of the gather.
+    """
+    dtype = np.dtype(dtype)
+    if dtype not in (np.float64, np.float32):
+        raise ValueError(f"dtype={dtype} must be float64 or float32")
     if level_e == 0.0:
-        return np.zeros(size)
+        return np.zeros(size, dtype=dtype)
     cdf, guide = poisson_inverse_table(float(level_e))
+    if dtype == np.float32:
+        guide = _guide32(float(level_e))
     raw = rng.bit_generator.random_raw(size)
     counts = guide[(raw >> np.uint64(64 - _GUIDE_BITS)).view(np.int64)]
     steps = np.flatnonzero(counts < 0.0)
