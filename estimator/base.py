@@ -57,6 +57,7 @@ PROVIDER_MODULES: tuple[str, ...] = (
     "estimator.gfit",
     "estimator.windowed",
     "estimator.mle",
+    "estimator.corrected",
     "estimator.net",
 )
 """Modules imported on the first :func:`get` / :func:`names`; a missing one is skipped, any other error raises."""

@@ -13,12 +13,12 @@ normal matrix follows from ``H + W``-long dot products: one iteration costs ``O(
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 from scipy.special import ndtr
 
-from estimator.base import Estimate, Estimator, Flag, register
+from estimator.base import Estimate, Estimator, Flag, register, validate_inputs
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
 
 __all__ = ["GaussianFit", "gaussian_profile"]
@@ -130,15 +130,27 @@ class GaussianFit(Estimator):
                 raise ValueError(f"{field}: {value!r} must be an integer >= 1")
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
+        return self._fit_all(windows)[0]
+
+    def fit(self, windows: Any) -> tuple[Estimate, np.ndarray]:
+        """Fit ``(B, H, W)`` windows (any real dtype; checked as by :meth:`estimate`): the window-pixel
+        :class:`~estimator.base.Estimate` (no origins) and the fitted parameters ``(B, 6)`` float64
+        ``(x0, y0, log sx, log sy, A, b)`` (``sx = sy`` for the circular shape; the start's centre and NaN
+        elsewhere where no fit ran or it fell back)."""
+        return self._fit_all(validate_inputs(windows)[0])
+
+    def _fit_all(self, windows: np.ndarray) -> tuple[Estimate, np.ndarray]:
         start = AdaptiveThresholdCoG()._estimate_local(windows, None)
         xy = start.xy.copy()
         flags = start.flags.copy()
         sigma = np.full_like(xy, np.inf)
+        params = np.full((xy.shape[0], _N_TERMS), np.nan)
+        params[:, :2] = xy
         fit = np.flatnonzero(flags == Flag.OK)
         for lo in range(0, fit.size, self.chunk):
             idx = fit[lo : lo + self.chunk]
-            xy[idx], sigma[idx], flags[idx] = self._fit(windows[idx], start.xy[idx])
-        return Estimate(xy, sigma, flags)
+            xy[idx], sigma[idx], flags[idx], params[idx] = self._fit(windows[idx], start.xy[idx])
+        return Estimate(xy, sigma, flags), params
 
     def _initial(self, windows: np.ndarray, centre: np.ndarray) -> np.ndarray:
         n, h, w = windows.shape
@@ -191,7 +203,7 @@ class GaussianFit(Estimator):
         r = self._residual(data, u, v, p)
         return np.einsum("nhw,nhw->n", r, r)
 
-    def _fit(self, data: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _fit(self, data: np.ndarray, centre: np.ndarray) -> tuple[np.ndarray, ...]:
         n, h, w = data.shape
         circ = self.shape == "circular"
         q = self._initial(data, centre)
@@ -253,4 +265,7 @@ class GaussianFit(Estimator):
                 cov = np.linalg.pinv(jtj)
                 var = np.diagonal(cov, axis1=1, axis2=2)[:, :2] * (ss / dof)[:, None]
             sigma[good] = np.where(np.isfinite(var) & (var >= 0), np.sqrt(np.abs(var)), np.inf)
-        return xy, sigma, flags
+        p = p.copy()
+        p[~good] = np.nan
+        p[~good, :2] = xy[~good]
+        return xy, sigma, flags, p

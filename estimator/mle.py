@@ -219,6 +219,14 @@ class MaximumLikelihood(Estimator):
             **options,
         )
 
+    @classmethod
+    def from_optics(cls, optics: Any, **options: Any) -> "MaximumLikelihood":
+        """The estimator for a bench's :class:`estimator.spacing.roster.Optics`: its spot-model sampling
+        and effective read noise (``options`` replace any of them)."""
+        return cls(**{"pixels_per_lambda_f_over_d": float(optics.pixels_per_lambda_f_over_d),
+                      "w0_over_r": float(optics.w0_over_r), "window": int(optics.window), "stop": bool(optics.stop),
+                      "read_noise_e": float(optics.read_noise_e), **options})
+
     @property
     def model(self) -> Any:
         """The :class:`simulator.optics.SpotModel` the fit uses."""

@@ -36,7 +36,7 @@ from estimator.evaluate.timing import machine_info, set_threads, single_spot_rat
 __all__ = ["ABLATION", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "PRIOR_USERS", "GAMMAS",
            "ablation", "build_estimators", "evaluate"]
 
-PRIOR_USERS: tuple[str, ...] = ("mle", "net", "net-paper")
+PRIOR_USERS: tuple[str, ...] = ("mle", "net", "net-paper", "atcog-mc", "windowed-mc", "gfit-mc")
 """Estimators whose answer depends on the Seidel prior (``net-notoken`` ignores it by construction)."""
 
 PRIOR_REFERENCES: tuple[str, ...] = ("net-notoken",)
@@ -140,7 +140,7 @@ def build_estimators(names: list[str] | tuple[str, ...] | None, config: dict, op
                      ) -> tuple[dict[str, Any], dict[str, str]]:
     """Construct the estimators to run.
 
-    An estimator class with a ``from_dataset_config(config, **options)`` constructor (``mle``) is built
+    An estimator class with a ``from_dataset_config(config, **options)`` constructor (``mle``, ``*-mc``) is built
     from the manifest's ``config`` so it models the same optics and noise as the data; others from
     ``estimator.get(name, **options)``. A missing checkpoint (``FileNotFoundError``) skips that estimator.
 

@@ -61,10 +61,12 @@ def build_roster(optics: Optics, only: list[str] | None = None,
                  options: dict[str, dict[str, Any]] | None = None) -> Roster:
     """Build every registered estimator (or those in ``only``) for ``optics``.
 
-    The MLE gets the optics and read noise; every other estimator its defaults. ``options`` adds or
-    replaces constructor keywords per name (``{"net": {"checkpoint": "runs/net-ft/best.pt"}}``, the
-    ``--option`` of ``doublespot spacing``). A name in ``only`` or ``options`` that is not registered
-    raises ``ValueError`` naming it and listing the known ones; so do options for a name not run and a
+    An estimator class with a ``from_optics(optics, **options)`` constructor (``mle``: the optics and read
+    noise; the model-corrected ``*-mc``: the optics) is built from ``optics``; every other estimator gets
+    its defaults. ``options`` adds or replaces constructor keywords per name
+    (``{"net": {"checkpoint": "runs/net-ft/best.pt"}}``, the ``--option`` of ``doublespot spacing``). A name
+    in ``only`` or ``options`` that is not registered raises ``ValueError`` naming it and listing the known
+    ones; so do options for a name not run and a
     keyword the estimator does not take (:func:`estimator.get`).
     """
     known = estimator.names()
@@ -79,14 +81,11 @@ def build_roster(optics: Optics, only: list[str] | None = None,
     built: dict[str, Estimator] = {}
     skipped: dict[str, str] = {}
     for name in sorted(wanted):
-        kwargs: dict[str, Any] = {}
-        if name == "mle":
-            kwargs = dict(pixels_per_lambda_f_over_d=optics.pixels_per_lambda_f_over_d,
-                          w0_over_r=optics.w0_over_r, window=optics.window, stop=optics.stop,
-                          read_noise_e=optics.read_noise_e)
-        kwargs |= extra.get(name, {})
+        kwargs: dict[str, Any] = dict(extra.get(name, {}))
         try:
-            built[name] = estimator.get(name, **kwargs)
+            est = estimator.get(name, **kwargs)
+            factory = getattr(type(est), "from_optics", None)
+            built[name] = est if factory is None else factory(optics, **kwargs)
         except FileNotFoundError as err:
             if "checkpoint" in extra.get(name, {}):
                 raise ValueError(f"--option {name}.checkpoint: {err}") from err

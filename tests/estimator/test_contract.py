@@ -12,7 +12,7 @@ import estimator
 from estimator import Estimate, Flag
 from estimator import base
 
-EXPECTED = {"cog", "tcog", "atcog", "iwcog", "gfit", "windowed", "mle", "net"}
+EXPECTED = {"cog", "tcog", "atcog", "iwcog", "gfit", "windowed", "mle", "net", "atcog-mc", "windowed-mc", "gfit-mc"}
 NAMES = sorted(set(estimator.names()) | EXPECTED)
 
 # Noiseless, well-contained pixel-integrated Gaussian (sigma 1.6 px, >= 9 sigma from every edge).
@@ -23,7 +23,10 @@ NAMES = sorted(set(estimator.names()) | EXPECTED)
 # gfit: the model is exact; the fit stops on a centre step below 1e-7 px.
 # tcog: clipping at 10 % of the peak is not symmetric on the pixel grid at a sub-pixel offset (measured
 #   up to 8.2e-3 px over a grid of offsets).
-NOISELESS_TOL_PX = {"cog": 1e-9, "atcog": 1e-9, "iwcog": 1e-8, "windowed": 2e-4, "gfit": 1e-6, "tcog": 0.015}
+# *-mc: the base's error plus the offset of the symmetric model spot at the zero prior, zero up to the float32
+#   rounding of the model (measured below 1e-6 px); windowed-mc keeps the windowed step rule's 2e-4 px.
+NOISELESS_TOL_PX = {"cog": 1e-9, "atcog": 1e-9, "iwcog": 1e-8, "windowed": 2e-4, "gfit": 1e-6, "tcog": 0.015,
+                    "atcog-mc": 1e-5, "windowed-mc": 4e-4, "gfit-mc": 1e-5}
 DEFAULT_NOISELESS_TOL_PX = 0.05
 # The network runs in float32: torch's CPU kernels block a batch of one differently from a batch of
 # many, which changes the rounding of a bias of a few px by ~1e-7 px (float32 eps times the bias scale
@@ -127,7 +130,8 @@ class TestEstimatorContract:
     def test_float32_and_float64_windows_agree(self, name, spots):
         est = make(name)
         windows = noisy_batch(spots, np.random.default_rng(14), 4).astype(np.float32)
-        np.testing.assert_allclose(est(windows), est(windows.astype(np.float64)), rtol=0, atol=1e-12)
+        priors = np.zeros((4, 5))
+        np.testing.assert_allclose(est(windows, priors), est(windows.astype(np.float64), priors), rtol=0, atol=1e-12)
 
     def test_empty_batch_gives_empty_positions(self, name):
         est = make(name)
