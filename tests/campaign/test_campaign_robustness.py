@@ -84,7 +84,8 @@ def test_sigkilled_driver_leaves_no_process_and_resume_is_byte_identical(tmp_pat
             os.killpg(driver.pid, signal.SIGKILL)
             driver.wait()
     summary = _run(SMALL, out, n=10)
-    assert summary.rendered and len(summary.skipped) >= 2
+    # A frame renamed into place just before the kill, but not yet in the manifest, is adopted (sealed).
+    assert summary.rendered and len(summary.skipped) + len(summary.adopted) >= 2
     assert fingerprint(out) == fingerprint(reference)
     assert (out / "manifest.json").read_bytes() == (reference / "manifest.json").read_bytes()
     assert not any(is_partial_name(p.name) for p in out.iterdir())
