@@ -124,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
                                        scene_hash=scene.scene_hash, seed=renderer.seed,
                                        progress=not args.quiet, compression=compression)
     except (ValueError, OSError) as error:  # SceneError, CampaignMismatchError, ... are ValueErrors
+        if hasattr(args, "debug"):  # simulator.cli.main reports it: the same line, --debug adds the traceback
+            raise
         print(f"doublespot render: error: {_one_line(error)}", file=sys.stderr)
         return 2
     except _Terminated:
