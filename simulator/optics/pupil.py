@@ -1,6 +1,6 @@
 """Pupil sampling, the Seidel phase basis and the sampling checks, in float64 numpy.
 
-Conventions (DESIGN.md): pupil coordinates ``rho = (u, v)`` in units of the pupil radius R, ``u`` along
+Conventions (docs/conventions.md): pupil coordinates ``rho = (u, v)`` in units of the pupil radius R, ``u`` along
 the window's +x (column) axis and ``v`` along +y (row).  The Gaussian amplitude is
 ``A = exp(-(u^2 + v^2) / a^2)`` with ``a = w0 / R``.  The phase, in radians, is
 

@@ -128,7 +128,7 @@ def test_psf_airy_matches_bessel_and_converges_in_n():
 
 
 def test_psf_stop_window_holds_its_energy_fraction():
-    # DESIGN.md normalises by integral |E|^2, the continuous pupil energy.  The Airy window energy is
+    # docs/conventions.md: normalised by integral |E|^2, the continuous pupil energy.  The Airy window energy is
     # known from the closed form; at N = 128 the shape error is < 1/N^2 = 6e-5 of the peak (test
     # above), so the raw image must match the closed form to that bound and its window sum to 1e-3.
     p, a, n = 2.0, 100.0, 128
