@@ -74,7 +74,9 @@ class Flag(enum.IntFlag):
         No remark.
     NO_SIGNAL
         The window holds no positive weight (all zero, constant, all below threshold, or a non-positive
-        total); the position returned is the window centre ``((W - 1) / 2, (H - 1) / 2)``.
+        total); the position returned is the window centre ``((W - 1) / 2, (H - 1) / 2)``. The MLE also
+        sets it on a converged fit whose flux is below its detection threshold and then keeps the fitted
+        position and its sigma (``estimator.mle``); on a window without signal it returns the centre.
     FALLBACK
         An iterative estimator diverged, left the window or produced an unphysical model; the position
         returned is its start (a centre of gravity).
@@ -94,6 +96,11 @@ class Flag(enum.IntFlag):
         A model-based estimator's fitted spot keeps too little of its light inside the window (the
         threshold is the estimator's own, documented with it): the fit rests on the spot's wings and
         its uncertainty cannot be trusted.
+    MISFIT
+        A model-based estimator's fit does not describe the window: its goodness of fit (the deviance of
+        the likelihood) lies beyond what noise explains (threshold documented with the estimator). A
+        wrong local maximum, a saturated or foreign spot, wrong priors or wrong optics; the estimate is
+        returned, its uncertainty cannot be trusted.
     """
 
     OK = 0
@@ -104,6 +111,7 @@ class Flag(enum.IntFlag):
     INVALID = 16
     OUT_OF_RANGE = 32
     TRUNCATED = 64
+    MISFIT = 128
 
 
 @dataclasses.dataclass(frozen=True)

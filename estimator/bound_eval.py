@@ -114,9 +114,10 @@ def evaluate_mle_vs_crlb(
         with the data set, machine and thread count; JSON-serialisable.
     """
     from simulator.dataset import load_split
+    from simulator.dataset.manifest import read_manifest
 
     directory = Path(directory)
-    manifest = json.loads((directory / "manifest.json").read_text())
+    manifest = read_manifest(directory)
     config = manifest["config"]
     data = load_split(directory, split)
     n = data["windows"].shape[0] if n_max is None else min(int(n_max), data["windows"].shape[0])

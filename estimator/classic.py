@@ -3,7 +3,7 @@
 All four are first moments ``x = sum(w x_i) / sum(w)`` of a per-pixel weight ``w`` derived from the pixel
 values; they differ only in the weight rule, stated in each class. Sums are float64 over window pixel
 coordinates (x = column index, y = row index, pixel centres at integers). A window with no positive
-total weight returns the window centre with :attr:`~estimator.base.Flag.NO_SIGNAL`.
+total weight, or a constant window, returns the window centre with :attr:`~estimator.base.Flag.NO_SIGNAL`.
 Everything is vectorized over the batch.
 """
 from __future__ import annotations
@@ -20,6 +20,7 @@ __all__ = [
     "IntensityWeightedCoG",
     "ThresholdedCoG",
     "border_statistics",
+    "flat_flags",
     "weighted_centroid",
 ]
 
@@ -58,6 +59,24 @@ def weighted_centroid(weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return xy, flags
 
 
+def flat_flags(windows: np.ndarray) -> np.ndarray:
+    """``(B,)`` uint8 :attr:`Flag.NO_SIGNAL` where a window is constant (every pixel equal: no spot to find).
+
+    A rule whose weights stay positive on such a window (the plain CoG, a peak-fraction threshold) would
+    return the window centre unflagged; the centre is what it returns, now with the flag.
+    """
+    flat = windows.max(axis=(1, 2)) == windows.min(axis=(1, 2))
+    return np.where(flat, Flag.NO_SIGNAL, Flag.OK).astype(np.uint8)
+
+
+def _flat_at_centre(windows: np.ndarray, xy: np.ndarray, flags: np.ndarray) -> Estimate:
+    """The estimate with constant windows set to ``NO_SIGNAL`` at the exact window centre (the moments of
+    a constant window give it only up to rounding)."""
+    flat = flat_flags(windows)
+    xy[flat != 0] = window_centre(windows.shape)
+    return Estimate(xy, None, flags | flat)
+
+
 def border_statistics(windows: np.ndarray, border: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Background level and noise of each window from its border pixels.
 
@@ -76,8 +95,12 @@ def border_statistics(windows: np.ndarray, border: int = 2) -> tuple[np.ndarray,
         ``(B,)`` ``1.4826 * MAD`` of the border pixels (the standard deviation for Gaussian noise).
     """
     b, h, w = windows.shape
-    if border < 1 or 2 * border >= min(h, w):
-        raise ValueError(f"border: {border} must satisfy 1 <= border and 2 * border < min(H, W) = {min(h, w)}")
+    if border < 1:
+        raise ValueError(f"border: {border} must be an integer >= 1")
+    if 2 * border >= min(h, w):
+        side = 2 * border + 1
+        raise ValueError(f"windows: {h} x {w} px is too small for this estimator, which measures the background on a "
+                         f"{border} px border frame: windows need at least {side} x {side} px")
     mask = np.ones((h, w), dtype=bool)
     mask[border:-border, border:-border] = False
     edge = windows[:, mask]
@@ -104,7 +127,7 @@ class CenterOfGravity(Estimator):
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
         xy, flags = weighted_centroid(windows)
-        return Estimate(xy, None, flags)
+        return _flat_at_centre(windows, xy, flags)
 
 
 @register("tcog")
@@ -139,7 +162,7 @@ class ThresholdedCoG(Estimator):
         else:
             t = np.full(windows.shape[0], float(self.threshold))
         xy, flags = weighted_centroid(np.maximum(windows - t[:, None, None], 0.0))
-        return Estimate(xy, None, flags)
+        return _flat_at_centre(windows, xy, flags)
 
 
 @register("atcog")

@@ -41,10 +41,17 @@ from typing import Any
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, Flag, register, validate_azimuth, validate_inputs
+from estimator.base import Estimate, Estimator, Flag, register, validate_azimuth, validate_inputs, window_centre
 from estimator.bound import covariance_from_fisher
 
-__all__ = ["MaximumLikelihood", "MLEFit", "border_background"]
+__all__ = ["MaximumLikelihood", "MLEFit", "border_background", "without_signal"]
+
+
+def without_signal(data: np.ndarray) -> np.ndarray:
+    """``(B,)`` bool: windows with nothing to fit, every pixel <= 0 or every pixel equal (no light above the
+    background anywhere); the fit returns ``Flag.NO_SIGNAL`` for them without iterating."""
+    top = data.max(axis=(1, 2))
+    return (top <= 0) | (top == data.min(axis=(1, 2)))
 
 
 def border_background(windows: np.ndarray) -> np.ndarray:
@@ -157,6 +164,16 @@ class MaximumLikelihood(Estimator):
         range (``|S_i| = 4 pi`` on every term) reaches 1.2e-7 and a trial position elsewhere in the window
         may exceed it; 1e-4 of aliased energy changes no pixel by more than 1e-4 of the spot's energy.
         Beyond it :meth:`estimate` raises a ``ValueError`` naming ``priors``.
+    min_energy_fraction : float
+        ``Flag.TRUNCATED`` where the fitted spot keeps less than this fraction of its light inside the
+        window (the model's window sum at the fit; it is 1 over the whole image plane). Below one half the
+        fit rests on the spot's wings, where the prior's aberrations shape the light most and a wrong
+        local maximum of the likelihood is likeliest; its sigma is then not to be trusted. 0 disables it.
+    max_misfit_sigma : float
+        ``Flag.MISFIT`` where the fit's goodness of fit (:meth:`misfit_sigma`, the deviance in standard
+        deviations of its noise distribution) exceeds this. Noise alone stays below 5; a fit stuck on a
+        wrong local maximum (a strongly aberrated spot mostly outside the window matched by one inside,
+        seen at 8 to 600), a saturated spot or a model that is not the data's lies above. ``inf`` disables it.
     """
 
     pixels_per_lambda_f_over_d: float = 1.5
@@ -173,16 +190,20 @@ class MaximumLikelihood(Estimator):
     margin_px: float = 2.0
     min_flux_sigma: float = 4.0
     alias_tolerance: float = 1e-4
+    min_energy_fraction: float = 0.5
+    max_misfit_sigma: float = 8.0
 
     def __post_init__(self) -> None:
         for name, lo, low_open in (("read_noise_e", 0.0, False), ("gain_e_per_adu", 0.0, True),
                                    ("xtol_px", 0.0, True), ("ltol", 0.0, True), ("max_step_px", 0.0, True),
                                    ("margin_px", 0.0, False), ("min_flux_sigma", 0.0, False),
-                                   ("alias_tolerance", 0.0, True)):
+                                   ("alias_tolerance", 0.0, True), ("min_energy_fraction", 0.0, False)):
             value = getattr(self, name)
             ok = isinstance(value, (int, float)) and math.isfinite(value) and (value > lo if low_open else value >= lo)
             if not ok:
                 raise ValueError(f"{name}: {value!r} must be a finite number {'>' if low_open else '>='} {lo}")
+        if not (isinstance(self.max_misfit_sigma, (int, float)) and self.max_misfit_sigma > 0):
+            raise ValueError(f"max_misfit_sigma: {self.max_misfit_sigma!r} must be a number > 0 (inf: no check)")
         if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or not 1 <= self.max_iter <= 10_000:
             raise ValueError(f"max_iter: {self.max_iter!r} must be an integer in [1, 10000]")
         from simulator.optics import Numerics, SpotModel
@@ -257,6 +278,9 @@ class MaximumLikelihood(Estimator):
         data = windows * self.gain_e_per_adu
         seidel = np.zeros((b, 5)) if priors is None else np.asarray(priors, dtype=np.float64)
         self._check_priors(seidel, w, h, phi)
+        empty = without_signal(data)
+        if empty.any():
+            return self._fit_around_empty(windows, seidel, phi, empty)
         s2 = self.read_noise_e ** 2
         counts = np.maximum(data + s2, 0.0)
         theta0, intensity, loglik = self._start(data, counts, seidel, phi)
@@ -337,7 +361,41 @@ class MaximumLikelihood(Estimator):
         sigma_flux = np.sqrt(cov[:, 2, 2])
         weak = ~(theta[:, 2] >= self.min_flux_sigma * sigma_flux)
         flags[weak] |= np.uint8(Flag.NO_SIGNAL)
+        # The fitted spot's energy fraction inside the window (the model sums to 1 over the whole plane).
+        flags[~(intensity.sum(axis=(1, 2)) >= self.min_energy_fraction)] |= np.uint8(Flag.TRUNCATED)
+        flags[~(self.misfit_sigma(counts, v.reshape(b, h, w)) <= self.max_misfit_sigma)] |= np.uint8(Flag.MISFIT)
         return MLEFit(theta, cov, theta0, loglik, iterations, flags)
+
+    @staticmethod
+    def misfit_sigma(counts: np.ndarray, variance: np.ndarray) -> np.ndarray:
+        """Goodness of fit in standard deviations: ``(D - k) / sqrt(2 k)`` with the deviance
+        ``D = 2 sum(c log(c / v) - (c - v))`` of the shifted-Poisson counts ``c`` against the fitted ``v``
+        and ``k`` the window's pixels minus the 4 parameters; ``(B,)``. A fit that describes the window
+        gives values near 0 to 1 (3000 noisy spots at 2 e- background, 3 e- read noise, 1e1 to 1e7 e-:
+        99.9 % below 4.5, largest 4.8)."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            term = np.where(counts > 0, counts * np.log(counts / variance), 0.0) - (counts - variance)
+        k = counts.shape[1] * counts.shape[2] - 4
+        return (2.0 * term.sum(axis=(1, 2)) - k) / math.sqrt(2.0 * k)
+
+    def _fit_around_empty(self, windows: np.ndarray, seidel: np.ndarray, azimuth_rad: np.ndarray,
+                          empty: np.ndarray) -> MLEFit:
+        """Fit the windows that hold signal; the others (:func:`without_signal`) get ``Flag.NO_SIGNAL``, the
+        window centre, zero flux, their border background and an infinite covariance, without a fit."""
+        b, h, w = windows.shape
+        theta = np.zeros((b, 4))
+        theta[:, :2] = window_centre(windows.shape)
+        theta[:, 3] = border_background(windows * self.gain_e_per_adu)
+        cov = np.zeros((b, 4, 4))
+        cov[:, np.arange(4), np.arange(4)] = np.inf
+        start, loglik = theta.copy(), np.full(b, np.nan)
+        iterations, flags = np.zeros(b, dtype=np.int64), np.full(b, np.uint8(Flag.NO_SIGNAL))
+        keep = ~empty
+        if keep.any():
+            inner = self.fit(windows[keep], seidel[keep], azimuth_rad=azimuth_rad[keep])
+            theta[keep], cov[keep], start[keep] = inner.theta, inner.covariance, inner.start
+            loglik[keep], iterations[keep], flags[keep] = inner.log_likelihood, inner.iterations, inner.flags
+        return MLEFit(theta, cov, start, loglik, iterations, flags)
 
     def _check_priors(self, seidel: np.ndarray, w: int, h: int, azimuth_rad: np.ndarray) -> None:
         from simulator.optics import SamplingError

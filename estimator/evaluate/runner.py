@@ -50,7 +50,8 @@ the shipped ``net-notoken`` is the paper's design without the token, so it is pa
 GAMMAS: tuple[float, ...] = (0.05, 0.1, 0.2)
 """Relative prior perturbations of the sensitivity table (paper eq. 8)."""
 
-_FLAG_NAMES = ("NO_SIGNAL", "FALLBACK", "NOT_CONVERGED", "OUTSIDE_WINDOW", "INVALID", "OUT_OF_RANGE", "TRUNCATED")
+_FLAG_NAMES = ("NO_SIGNAL", "FALLBACK", "NOT_CONVERGED", "OUTSIDE_WINDOW", "INVALID", "OUT_OF_RANGE", "TRUNCATED",
+               "MISFIT")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -164,6 +165,10 @@ def build_estimators(names: list[str] | tuple[str, ...] | None, config: dict, op
     unknown = [n for n in chosen if n not in known] + [n for n in options if n not in known]
     if unknown:
         raise ValueError(f"estimators: unknown {unknown}; known: {', '.join(known)}")
+    unused = [n for n in options if n not in chosen]
+    if unused:
+        raise ValueError(f"options for {unused}: not among the estimators run ({', '.join(chosen)}); an option "
+                         "would be ignored")
     built, skipped = {}, {}
     for name in chosen:
         opts = dict(options.get(name, {}))

@@ -16,7 +16,9 @@ A checkpoint is a ``torch.save`` dict with keys:
 """
 from __future__ import annotations
 
-import os
+import io
+import pickle
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -27,23 +29,63 @@ from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisati
 CHECKPOINT_FORMAT = 1
 
 
+SAFE_GLOBALS: tuple[type, ...] = (torch.torch_version.TorchVersion,)
+"""The only non-builtin type a checkpoint holds (``torch_version`` as ``torch.__version__`` wrote it):
+allowlisted for ``torch.load(weights_only=True)``, which unpickles nothing else beyond tensors, dicts,
+lists, tuples, numbers, strings and ``None``."""
+
+
 def save_checkpoint(state: dict[str, Any], path: str | Path) -> None:
-    """Write ``state`` to ``path`` atomically (temporary file + rename), so a crash leaves the old file."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    """Write ``state`` to ``path`` atomically (:func:`simulator.io.atomic.atomic_write_bytes`: temporary file,
+    fsync, rename), so a crash leaves the old file."""
+    from simulator.io.atomic import atomic_write_bytes
+
+    buffer = io.BytesIO()
+    torch.save(state, buffer)
+    atomic_write_bytes(path, buffer.getvalue())
 
 
 def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") -> dict[str, Any]:
-    """Read a checkpoint written by :func:`save_checkpoint`; raises ValueError if it is not one."""
+    """Read a checkpoint written by :func:`save_checkpoint` with ``torch.load(weights_only=True)``
+    (no arbitrary code runs; :data:`SAFE_GLOBALS` is the allowlist).
+
+    Raises
+    ------
+    FileNotFoundError
+        Naming the path when nothing is there.
+    simulator.errors.InputError
+        Naming the path when it is a folder, an unreadable, truncated or corrupt file, a file holding
+        objects beyond the allowlist, or not a checkpoint of this format (a ``ValueError``).
+    """
+    from simulator.errors import InputError
+
     path = Path(path)
-    if not path.is_file():
-        raise ValueError(f"checkpoint = {str(path)!r}: no such file")
-    state = torch.load(path, map_location=map_location, weights_only=False)
+    if not path.exists():
+        raise FileNotFoundError(f"checkpoint = {str(path)!r}: no such file")
+    if path.is_dir():
+        raise InputError(f"checkpoint = {str(path)!r} is a folder, not a checkpoint file (pass its best.pt or last.pt)")
+    try:
+        with torch.serialization.safe_globals(list(SAFE_GLOBALS)):
+            state = torch.load(path, map_location=map_location, weights_only=True)
+    except pickle.UnpicklingError as error:
+        text = str(error).split("WeightsUnpickler error:")[-1].strip()
+        first = text.splitlines()[0] if text else ""
+        if "Unsupported global" in first:  # e.g. "Unsupported global: GLOBAL builtins.exec was not an allowed ..."
+            what = first.split("Unsupported global:")[-1].split(" was not")[0].strip()
+            raise InputError(f"checkpoint = {str(path)!r} holds objects a checkpoint never holds ({what}); it was "
+                             "refused unread (torch.load weights_only=True)") from None
+        raise InputError(f"checkpoint = {str(path)!r} is truncated or corrupt, not a readable torch checkpoint "
+                         f"({first})") from None
+    except (RuntimeError, EOFError, ValueError, KeyError, AttributeError, TypeError, OSError,
+            zipfile.BadZipFile) as error:
+        if isinstance(error, PermissionError):
+            raise
+        raise InputError(f"checkpoint = {str(path)!r} is truncated or corrupt, not a readable torch checkpoint "
+                         f"({type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''})") from None
     if not isinstance(state, dict) or state.get("format") != CHECKPOINT_FORMAT:
         found = state.get("format") if isinstance(state, dict) else type(state).__name__
-        raise ValueError(f"checkpoint = {str(path)!r}: format {found!r}, expected {CHECKPOINT_FORMAT}")
+        raise InputError(f"checkpoint = {str(path)!r}: format {found!r}, expected {CHECKPOINT_FORMAT} "
+                         "(not a doublespot train checkpoint)")
     return state
 
 

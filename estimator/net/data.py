@@ -54,10 +54,14 @@ def shard_paths(data_dir: str | Path, split: str) -> list[Path]:
     not list are never used, and an unfinished data set is refused. Raises a ``ValueError`` naming the
     folder, the split or the file."""
     from simulator.dataset.manifest import verified_paths
+    from simulator.errors import InputError
 
     if split not in SPLITS:
         raise ValueError(f"split = {split!r}: must be one of {SPLITS}")
-    return verified_paths(data_dir, split)
+    try:
+        return verified_paths(data_dir, split)
+    except InputError as error:
+        raise type(error)(f"data_dir: {error}") from None
 
 
 def manifest_hash(data_dir: str | Path) -> str:

@@ -81,7 +81,7 @@ class NetEstimator(Estimator):
 
     def __post_init__(self) -> None:
         path = Path(self.checkpoint)
-        if not path.is_file():
+        if not path.exists():  # a folder or a bad file is named by load_checkpoint
             raise FileNotFoundError(
                 f"checkpoint: {str(path)!r} does not exist. Train the network with "
                 f"`doublespot train --data DATA --out runs/{self.name}{self.train_flags}` "

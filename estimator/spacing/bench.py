@@ -71,28 +71,20 @@ def find_scene(folder: str | Path, scene_path: str | Path | None = None, overrid
     ValueError
         Naming the folder when it holds no manifest, or when the scene's hash differs from the
         campaign's (the frames were rendered from another version of the scene: pass ``--scene`` and
-        ``--set`` overrides that reproduce it).
+        ``--set`` overrides that reproduce it); naming ``--scene`` when ``scenes_dir/<scene_name>.toml``
+        does not exist (a relative ``scenes_dir`` is taken from the current folder).
     """
-    import json
-
-    from simulator.io import read_frame
+    from simulator.campaign.verified import recorded_frames, scene_file_of
     from simulator.scene import load_scene
 
     folder = Path(folder)
-    manifest = folder / "manifest.json"
-    if not manifest.is_file():
-        raise ValueError(f"SCENE_OR_DIR: {str(folder)!r} has no manifest.json (not a campaign folder)")
-    record = json.loads(manifest.read_text())
+    campaign, frames = recorded_frames(folder, "SCENE_OR_DIR")
     if scene_path is None:
-        files = sorted(folder.glob("frame_*.exr"))
-        if not files:
-            raise ValueError(f"SCENE_OR_DIR: {str(folder)!r} holds no frame_*.exr")
-        _, truth = read_frame(files[0])
-        scene_path = Path(scenes_dir) / f"{truth['scene_name']}.toml"
+        scene_path = scene_file_of(folder, frames[0][1], scenes_dir, "SCENE_OR_DIR")
     scene = load_scene(scene_path, overrides)
-    if scene.scene_hash != record.get("scene_hash"):
+    if scene.scene_hash != campaign.identity.scene_hash:
         raise ValueError(
-            f"SCENE_OR_DIR: the campaign {str(folder)!r} was rendered from scene hash {record.get('scene_hash')}, "
+            f"SCENE_OR_DIR: the campaign {str(folder)!r} was rendered from scene hash {campaign.identity.scene_hash}, "
             f"but {str(scene_path)!r} (with the overrides given) hashes to {scene.scene_hash}; pass --scene and "
             f"--set overrides that reproduce the campaign's scene"
         )
@@ -114,31 +106,43 @@ class BenchFrames:
     frame_index: np.ndarray
     n_missed: int
     scene_name: str
+    bad_frames: tuple[str, ...] = ()
+    """Recorded frames left out because they were missing or differed from their sha256 (only with
+    ``skip_bad_frames``)."""
 
 
 def collect_frames(folder: str | Path, scene: Any, rng: np.random.Generator, relative_error: float = 0.01,
-                   exact_priors: bool = False, max_frames: int | None = None) -> BenchFrames:
-    """Detect, cut and attach priors for the frames of ``folder`` (sorted by index; the first
-    ``max_frames`` only when given)."""
+                   exact_priors: bool = False, max_frames: int | None = None,
+                   skip_bad_frames: bool = False) -> BenchFrames:
+    """Detect, cut and attach priors for the frames ``manifest.json`` of ``folder`` records (by index; the
+    first ``max_frames`` only when given), each checked against its recorded sha256 as it is read
+    (:func:`simulator.campaign.verified.read_recorded_frame`). A missing or changed frame raises naming
+    it; with ``skip_bad_frames`` it is left out and listed in ``bad_frames``."""
+    from simulator.campaign.verified import BadFrameError, read_recorded_frame, recorded_frames
     from simulator.detection import calibration_priors, detect_spots, frame_to_electrons, params_from_scene
-    from simulator.io import read_frame
 
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng: {rng!r} must be a numpy.random.Generator")
     if not (math.isfinite(relative_error) and 0 <= relative_error <= 1):
         raise ValueError(f"relative_error: {relative_error!r} must be in [0, 1]")
-    files = sorted(Path(folder).glob("frame_*.exr"))
+    _, files = recorded_frames(folder, "SCENE_OR_DIR")
     if max_frames is not None:
         files = files[:max_frames]
-    if not files:
-        raise ValueError(f"SCENE_OR_DIR: {str(folder)!r} holds no frame_*.exr")
+    bad: list[str] = []
     params = params_from_scene(scene, "e")
     keys = ("windows", "origins", "priors", "azimuth", "truth", "truth_seidel", "truth_azimuth", "power", "index")
     acc: dict[str, list] = {k: [] for k in keys}
     missed = 0
     name = scene.scene.name
-    for path in files:
-        adu, truth = read_frame(path)
+    for _, file, digest in files:
+        try:
+            adu, truth = read_recorded_frame(folder, file, digest)
+        except BadFrameError as error:
+            if not skip_bad_frames:
+                raise BadFrameError(f"SCENE_OR_DIR: {error} (--skip-bad-frames leaves such frames out and counts "
+                                    "them)", error.path) from None
+            bad.append(file)
+            continue
         image = frame_to_electrons(adu, scene)
         detection = detect_spots(image, params, unit="e")
         if not detection.has_pair:
@@ -166,7 +170,8 @@ def collect_frames(folder: str | Path, scene: Any, rng: np.random.Generator, rel
         raise ValueError(f"SCENE_OR_DIR: no frame of {str(folder)!r} has a detected front-rear pair")
     cat = {k: np.concatenate(acc[k]) for k in keys if k not in ("truth", "index")}
     return BenchFrames(cat["windows"], cat["origins"], cat["priors"], cat["azimuth"], np.stack(acc["truth"]),
-                       cat["truth_seidel"], cat["truth_azimuth"], cat["power"], np.array(acc["index"]), missed, name)
+                       cat["truth_seidel"], cat["truth_azimuth"], cat["power"], np.array(acc["index"]), missed, name,
+                       tuple(bad))
 
 
 def _bound_covariance(frames: BenchFrames, scene: Any, optics: Optics) -> np.ndarray:
@@ -183,9 +188,10 @@ def _bound_covariance(frames: BenchFrames, scene: Any, optics: Optics) -> np.nda
 
 def run_bench(folder: str | Path, scene: Any, rng: np.random.Generator, relative_error: float = 0.01,
               exact_priors: bool = False, max_frames: int | None = None,
-              roster: Roster | None = None) -> tuple[SequenceResult, BenchFrames]:
-    """Every estimator on the frames of a campaign folder (module notes)."""
-    frames = collect_frames(folder, scene, rng, relative_error, exact_priors, max_frames)
+              roster: Roster | None = None, skip_bad_frames: bool = False) -> tuple[SequenceResult, BenchFrames]:
+    """Every estimator on the frames of a campaign folder (module notes; ``skip_bad_frames`` as for
+    :func:`collect_frames`)."""
+    frames = collect_frames(folder, scene, rng, relative_error, exact_priors, max_frames, skip_bad_frames)
     optics = bench_optics(scene)
     roster = roster or build_roster(optics)
     result = evaluate_sequence(frames.scene_name, roster, frames.windows, frames.priors, frames.azimuth_rad,

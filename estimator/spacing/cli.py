@@ -52,13 +52,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of the simulated test and the prior errors")
     parser.add_argument("--out", default="docs/benchmarks", help="output folder (default docs/benchmarks)")
     parser.add_argument("--no-figures", action="store_true", help="write the JSON only")
+    parser.add_argument("--skip-bad-frames", action="store_true",
+                        help="leave out campaign frames that are missing or differ from the sha256 their manifest "
+                             "records (counted as n_bad_frames in the report) instead of stopping with an error")
     parser.add_argument("--quiet", action="store_true", help="no progress bars")
 
 
 def _command(args: argparse.Namespace) -> str:
     parts = ["doublespot", "spacing", *args.targets]
     flags = [("--simulated", args.simulated), ("--quick", args.quick), ("--exact-priors", args.exact_priors),
-             ("--no-figures", args.no_figures)]
+             ("--no-figures", args.no_figures), ("--skip-bad-frames", args.skip_bad_frames)]
     parts += [f for f, on in flags if on]
     for opt, value, default in (("--frames", args.frames, None), ("--sim-frames", args.sim_frames, None),
                                 ("--relative-error", args.relative_error, 0.01), ("--seed", args.seed, 0),
@@ -88,6 +91,7 @@ def _check(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    import os
     from pathlib import Path
 
     import numpy as np
@@ -97,62 +101,76 @@ def run(args: argparse.Namespace) -> int:
     from estimator.spacing.roster import build_roster
     from estimator.spacing.simulated import SimulatedConfig, run_simulated
     from simulator.render.benchmark import machine_info
-    from simulator.scene import SceneError, load_scene
+    from simulator.errors import UsageError
+    from simulator.scene import load_scene
 
-    try:
-        _check(args)
-        only = None if args.estimators is None else [n.strip() for n in args.estimators.split(",") if n.strip()]
-        options = parse_overrides(args.options, flag="--option")
-        targets = list(args.targets)
-        simulated = args.simulated
-        if not targets and not simulated:
-            targets, simulated = list(DEFAULT_SCENES), True
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        sim_section, sim_results = None, []
-        if simulated:
-            n_sim = args.sim_frames or (QUICK_SIM_FRAMES if args.quick else FULL_SIM_FRAMES)
-            sequences = {}
-            config = None
-            for snr in args.snr_db:
-                config = SimulatedConfig(n_frames=n_sim, snr_db=snr, spacing_px=args.spacing_px,
-                                         displacement=args.displacement, displacement_px=args.displacement_px)
-                roster = build_roster(config.model_optics, only, options)
-                result, seq = run_simulated(config, np.random.default_rng([args.seed, 0]), roster)
-                sequences[result.name] = report.sequence_dict(result, {"snr_db": snr,
-                                                                       "signal_e": seq.signal_e.tolist()})
-                sim_results.append((snr, result))
-                print(report.table(sequences[result.name]))
-            sim_section = {"config": {k: v for k, v in vars(config).items() if k not in ("snr_db", "optics")}
-                           | {"optics": vars(config.optics), "snr_db": list(args.snr_db),
-                              "seidel_draw": "one vector per spot per sequence, uniform in +-seidel_range_rad"},
-                           "seidel_rad": seq.seidel.tolist(), "sequences": sequences}
-        bench_section, bench_results = None, []
-        for k, target in enumerate(targets):
-            path = Path(target)
-            if path.is_dir():
-                scene = bench.find_scene(path, args.scene, args.overrides)
-                folder = path
-                n = args.frames or (QUICK_BENCH_FRAMES if args.quick else None)
-            else:
-                scene = load_scene(path, args.overrides)
-                n = args.frames or (QUICK_BENCH_FRAMES if args.quick else scene.sequence.frames)
-                folder = bench.render_sequence(path, n, Path(args.work) / scene.scene.name, args.overrides,
-                                               workers=args.workers, progress=not args.quiet)
-            roster = build_roster(bench.bench_optics(scene), only, options)
-            result, frames = bench.run_bench(folder, scene, np.random.default_rng([args.seed, 1, k]),
-                                             args.relative_error, args.exact_priors, n, roster)
-            entry = report.sequence_dict(result, {"folder": str(folder), "n_missed": frames.n_missed,
-                                                  "scene_hash": scene.scene_hash,
-                                                  "relative_error": 0.0 if args.exact_priors else args.relative_error})
-            bench_section = (bench_section or {}) | {result.name: entry}
-            bench_results.append(result)
-            print(report.table(entry))
-        report.write_json(out / "spacing.json", _command(args), machine_info(), args.seed, sim_section, bench_section,
-                          options)
-        written = [] if args.no_figures else figures.write_all(out, sim_results, bench_results, 20.0)
-    except (SceneError, ValueError, OSError) as error:
-        print(f"doublespot spacing: {error}", file=sys.stderr)
-        return 2
+    _check(args)
+    only = None if args.estimators is None else [n.strip() for n in args.estimators.split(",") if n.strip()]
+    options = parse_overrides(args.options, flag="--option")
+    targets = list(args.targets)
+    simulated = args.simulated
+    if not targets and not simulated:
+        targets, simulated = list(DEFAULT_SCENES), True
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    # Every target, its scene and its estimators are checked before the simulated test or any rendering.
+    plan = []
+    for target in targets:
+        path = Path(target)
+        if path.is_dir():
+            scene = bench.find_scene(path, args.scene, args.overrides)
+        elif path.is_file():
+            scene = load_scene(path, args.overrides)
+        else:
+            hint = (" (the default targets are relative to the repository root: run there, or name them)"
+                    if target in DEFAULT_SCENES else "")
+            raise UsageError(f"SCENE_OR_DIR: {target!r} is neither a campaign folder nor a scene file "
+                             f"(relative to {os.getcwd()!r}){hint}")
+        plan.append((path, scene, path.is_dir(), build_roster(bench.bench_optics(scene), only, options)))
+    sim_section, sim_results = None, []
+    if simulated:
+        n_sim = args.sim_frames or (QUICK_SIM_FRAMES if args.quick else FULL_SIM_FRAMES)
+        sequences = {}
+        config = None
+        for snr in args.snr_db:
+            config = SimulatedConfig(n_frames=n_sim, snr_db=snr, spacing_px=args.spacing_px,
+                                     displacement=args.displacement, displacement_px=args.displacement_px)
+            roster = build_roster(config.model_optics, only, options)
+            result, seq = run_simulated(config, np.random.default_rng([args.seed, 0]), roster)
+            sequences[result.name] = report.sequence_dict(result, {"snr_db": snr,
+                                                                   "signal_e": seq.signal_e.tolist()})
+            sim_results.append((snr, result))
+            print(report.table(sequences[result.name]))
+        sim_section = {"config": {k: v for k, v in vars(config).items() if k not in ("snr_db", "optics")}
+                       | {"optics": vars(config.optics), "snr_db": list(args.snr_db),
+                          "seidel_draw": "one vector per spot per sequence, uniform in +-seidel_range_rad"},
+                       "seidel_rad": seq.seidel.tolist(), "sequences": sequences}
+    bench_section, bench_results = None, []
+    for k, (path, scene, is_folder, roster) in enumerate(plan):
+        if is_folder:
+            folder = path
+            n = args.frames or (QUICK_BENCH_FRAMES if args.quick else None)
+        else:
+            n = args.frames or (QUICK_BENCH_FRAMES if args.quick else scene.sequence.frames)
+            folder = bench.render_sequence(path, n, Path(args.work) / scene.scene.name, args.overrides,
+                                           workers=args.workers, progress=not args.quiet)
+        result, frames = bench.run_bench(folder, scene, np.random.default_rng([args.seed, 1, k]),
+                                         args.relative_error, args.exact_priors, n, roster,
+                                         skip_bad_frames=args.skip_bad_frames)
+        extra = {"n_bad_frames": len(frames.bad_frames), "bad_frames": list(frames.bad_frames)} \
+            if args.skip_bad_frames else {}
+        entry = report.sequence_dict(result, {"folder": str(folder), "n_missed": frames.n_missed,
+                                              "scene_hash": scene.scene_hash,
+                                              "relative_error": 0.0 if args.exact_priors else args.relative_error,
+                                              **extra})
+        bench_section = (bench_section or {}) | {result.name: entry}
+        bench_results.append(result)
+        print(report.table(entry))
+        if frames.bad_frames:
+            print(f"WARNING: {len(frames.bad_frames)} bad frame(s) of {folder} left out (--skip-bad-frames): "
+                  + ", ".join(frames.bad_frames), file=sys.stderr)
+    report.write_json(out / "spacing.json", _command(args), machine_info(), args.seed, sim_section, bench_section,
+                      options)
+    written = [] if args.no_figures else figures.write_all(out, sim_results, bench_results, 20.0)
     print(f"wrote {out / 'spacing.json'}" + "".join(f", {p}" for p in written))
     return 0

@@ -7,7 +7,6 @@ labels them from the frames' truth and writes the synthetic data set's shard lay
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,31 +28,33 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--scenes-dir", default="scenes", help="folder of the scene files (default scenes)")
     p.add_argument("--shard-size", type=int, default=5_000, help="samples per shard file (default 5000)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--skip-bad-frames", action="store_true",
+                   help="leave out (and count) frames that are missing or differ from the sha256 their campaign "
+                        "manifest records, instead of stopping with an error")
+    p.add_argument("--overwrite", action="store_true",
+                   help="--out holds another data set: delete its shards, manifest and summary first")
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..campaign import CampaignMismatchError
-    from ..io import FrameFormatError
-    from ..scene import SceneError
+    from ..errors import UsageError
     from .from_campaign import ConversionConfig, convert_campaigns, open_campaign
 
-    try:
-        n = len(args.campaigns)
-        if len(args.scene) not in (0, 1, n):
-            raise ValueError(f"--scene given {len(args.scene)} times: give it once, or once per campaign ({n})")
-        scenes = args.scene * n if len(args.scene) == 1 else (args.scene or [None] * n)
-        config = ConversionConfig(val_fraction=args.val_fraction, test_fraction=args.test_fraction, seed=args.seed,
-                                  relative_error=args.relative_error, centres=args.centres,
-                                  shard_size=args.shard_size)
-        campaigns = [open_campaign(folder, scene, args.overrides, args.scenes_dir)
-                     for folder, scene in zip(args.campaigns, scenes)]
-        manifest = convert_campaigns(campaigns, args.out, config, progress=not args.no_progress)
-    except (SceneError, CampaignMismatchError, FrameFormatError, ValueError, OSError) as error:
-        print(f"doublespot dataset-from-campaign: {error}", file=sys.stderr)
-        return 2
+    n = len(args.campaigns)
+    if len(args.scene) not in (0, 1, n):
+        raise UsageError(f"--scene given {len(args.scene)} times: give it once, or once per campaign ({n})")
+    scenes = args.scene * n if len(args.scene) == 1 else (args.scene or [None] * n)
+    config = ConversionConfig(val_fraction=args.val_fraction, test_fraction=args.test_fraction, seed=args.seed,
+                              relative_error=args.relative_error, centres=args.centres,
+                              shard_size=args.shard_size)
+    campaigns = [open_campaign(folder, scene, args.overrides, args.scenes_dir)
+                 for folder, scene in zip(args.campaigns, scenes)]
+    manifest = convert_campaigns(campaigns, args.out, config, progress=not args.no_progress,
+                                 overwrite=args.overwrite, skip_bad_frames=args.skip_bad_frames)
     sizes, frames = manifest["split_sizes"], manifest["split_frames"]
+    bad = sum(str(item.get("reason", "")).startswith("bad frame") for item in manifest["skipped"])
+    skipped = f"{len(manifest['skipped'])} skipped" + (f", {bad} of them bad frames" if bad else "")
     print(f"{manifest['n']} windows from {sum(frames.values())} frames of {len(campaigns)} campaign(s) "
-          f"({len(manifest['skipped'])} skipped): " + ", ".join(f"{s} {sizes[s]} ({frames[s]} frames)" for s in sizes))
+          f"({skipped}): " + ", ".join(f"{s} {sizes[s]} ({frames[s]} frames)" for s in sizes))
     print(f"wrote {args.out}/manifest.json and summary.json")
     return 0
 

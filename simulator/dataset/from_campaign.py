@@ -38,9 +38,11 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from ..errors import InputError
 from ..io.atomic import file_sha256
 from .config import SPLITS
 from .generate import _rms_radius, cog, summarize
+from .manifest import FORMAT, begin, finish, prepare_folder
 from .shards import write_json_atomic, write_shard
 
 __all__ = ["SPLIT_SALT", "CONDITION_SALT", "CENTRES", "ConversionConfig", "Campaign", "open_campaign",
@@ -174,15 +176,18 @@ def open_campaign(folder: str | Path, scene: Any = None, overrides: Sequence[str
         Naming the folder when it is not a campaign, has no frames, or its scene hash differs from the
         scene's (the frames were rendered from another scene or other overrides).
     """
-    from ..io import read_truth
+    from ..campaign.verified import scene_file_of
     from ..scene import Scene, load_scene
 
     folder = Path(folder)
     path = folder / "manifest.json"
     if not path.is_file():
         raise ValueError(f"CAMPAIGN_DIR: {str(folder)!r} has no manifest.json (not a campaign folder)")
-    manifest = json.loads(path.read_text())
-    if manifest.get("format") != _CAMPAIGN_FORMAT:
+    try:
+        manifest = json.loads(path.read_bytes())
+    except (UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise InputError(f"CAMPAIGN_DIR: {str(path)!r} is not readable JSON ({error})") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != _CAMPAIGN_FORMAT:
         raise ValueError(f"CAMPAIGN_DIR: {str(folder)!r}: manifest format {manifest.get('format')!r}, expected "
                          f"{_CAMPAIGN_FORMAT!r} (a folder written by doublespot render)")
     frames = tuple(sorted((int(rec["index"]), name, rec["sha256"]) for name, rec in manifest["frames"].items()))
@@ -190,7 +195,7 @@ def open_campaign(folder: str | Path, scene: Any = None, overrides: Sequence[str
         raise ValueError(f"CAMPAIGN_DIR: {str(folder)!r} records no finished frame")
     if not isinstance(scene, Scene):
         if scene is None:
-            scene = Path(scenes_dir) / f"{read_truth(folder / frames[0][1])['scene_name']}.toml"
+            scene = scene_file_of(folder, frames[0][1], scenes_dir)
         scene = load_scene(scene, [f"sequence.seed={int(manifest['seed'])}", *overrides])
     if scene.scene_hash != manifest["scene_hash"]:
         raise ValueError(f"CAMPAIGN_DIR: {str(folder)!r} was rendered from scene hash {manifest['scene_hash']}, "
@@ -333,27 +338,32 @@ def _spot_model(scene: Any, window: int) -> Any:
 
 
 def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config: ConversionConfig | None = None,
-                      progress: bool = True) -> dict:
+                      progress: bool = True, overwrite: bool = False, skip_bad_frames: bool = False) -> dict:
     """Convert the frames of ``campaigns`` into a data set folder; return its manifest.
 
     Writes ``{split}-{k:03d}.npz`` shards (samples sorted by ``index``), ``manifest.json`` (the layout of
     ``doublespot dataset``'s plus ``source``, ``conversion``, ``campaigns`` with their scene hashes and
     manifest sha256, ``split_frames`` and the ``skipped`` frames; no timings, so the same inputs give the
     same bytes) and ``summary.json`` (:func:`~simulator.dataset.generate.summarize` plus timings).
-    Each frame file is checked against its campaign manifest's sha256 before use.
+    Each frame file is checked against its campaign manifest's sha256 as it is read
+    (:func:`simulator.campaign.verified.read_recorded_frame`); with ``skip_bad_frames`` a missing, changed
+    or unreadable frame is left out and listed in ``skipped`` (reason ``"bad frame: ..."``) instead of
+    raising. The output folder is checked, marked unfinished and cleaned of stale shards as by
+    ``doublespot dataset`` (:mod:`simulator.dataset.manifest`; ``overwrite`` deletes another data set there).
 
     Raises
     ------
     ValueError
         For an empty ``campaigns``, two campaigns holding the same frame (same scene hash, seed and frame
-        index: they would leak across splits), a frame whose sha256 differs from its manifest, or too few
-        usable frames for the splits.
+        index: they would leak across splits), a frame whose sha256 differs from its manifest
+        (:class:`~simulator.campaign.verified.BadFrameError`), an output folder holding another data set
+        (:class:`~simulator.errors.RefusedError`), or too few usable frames for the splits.
     """
     from tqdm import tqdm
 
     from .. import __version__
+    from ..campaign.verified import BadFrameError, read_recorded_frame
     from ..detection import frame_to_electrons, params_from_scene
-    from ..io import read_frame
 
     config = config or ConversionConfig()
     campaigns = list(campaigns)
@@ -368,7 +378,11 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
                                  f"{seen[key]!r} (same scene hash and seed); it would leak across splits")
             seen[key] = str(c.folder)
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    identity = {"format": FORMAT, "source": "rendered campaigns", "software_version": __version__,
+                "seed": config.seed, "conversion": config.to_dict(),
+                "campaigns": [{"scene_hash": c.manifest["scene_hash"], "seed": int(c.manifest["seed"]),
+                               "manifest_sha256": c.manifest_sha256} for c in campaigns]}
+    prepare_folder(out, identity, overwrite)  # refuses another data set before any frame is read
     t0 = time.perf_counter()
     samples: list[dict[str, np.ndarray]] = []
     skipped: list[dict[str, Any]] = []
@@ -379,10 +393,16 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
         params = params_from_scene(c.scene, "e")
         model = _spot_model(c.scene, c.scene.psf.window_px)
         for index, name, digest in c.frames:
-            path = c.folder / name
-            if file_sha256(path) != digest:
-                raise ValueError(f"CAMPAIGN_DIR: {str(path)!r} does not match the sha256 in its campaign manifest")
-            adu, truth = read_frame(path)
+            try:
+                adu, truth = read_recorded_frame(c.folder, name, digest)
+            except BadFrameError as error:
+                if not skip_bad_frames:
+                    raise BadFrameError(f"CAMPAIGN_DIR: {error} (--skip-bad-frames leaves such frames out)",
+                                        error.path) from None
+                skipped.append({"campaign": ci, "frame_index": index, "reason": f"bad frame: {error}"})
+                g += 1
+                bar.update(1)
+                continue
             rng = np.random.default_rng([config.seed, CONDITION_SALT, ci, index]) if config.relative_error else None
             result = frame_samples(frame_to_electrons(adu, c.scene), truth, c.scene, params, model, config, rng)
             if isinstance(result, str):
@@ -396,6 +416,7 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
             bar.update(1)
     bar.close()
     labels = split_frames(len(samples), config)
+    begin(out, identity, overwrite)  # every frame read and split: from here until finish() loaders refuse the folder
     files, split_sizes = [], {}
     for k, split in enumerate(SPLITS):
         chosen = [s for s, label in zip(samples, labels) if label == k]
@@ -436,7 +457,6 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
                   "path": "front or rear", "scene_hash": "scene of the frame"},
         "files": files,
     }
-    write_json_atomic(out / "manifest.json", manifest)
     seconds = time.perf_counter() - t0
     summary = summarize({k: np.concatenate([s[k] for s in samples]) for k in
                          ("snr_db", "signal_e", "energy_in_window", "spot_rms_radius_px", "bias_xy",
@@ -444,7 +464,7 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
     summary.update({"n": manifest["n"], "frames_used": len(samples), "frames_skipped": len(skipped),
                     "conversion_seconds": seconds, "frames_per_second": g / seconds if seconds > 0 else None})
     write_json_atomic(out / "summary.json", summary)
-    return manifest
+    return finish(out, manifest)  # "complete": true, written last
 
 
 def _campaign_record(c: Campaign, n_used: int) -> dict[str, Any]:

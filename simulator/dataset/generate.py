@@ -159,9 +159,9 @@ def generate(config: DatasetConfig, out_dir: str | Path, progress: bool = True, 
     out = Path(out_dir)
     identity = {"format": FORMAT, "software_version": __version__, "n": config.n, "seed": config.seed,
                 "config": config.to_dict()}
+    model = spot_model(config)  # checks the optics before the folder is touched
     prepare_folder(out, identity, overwrite)
-    begin(out, identity)
-    model = spot_model(config)
+    begin(out, identity, overwrite)
     splits = split_indices(config)
     files, stats = [], []
     t0 = time.perf_counter()

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..io.atomic import atomic_write_bytes, file_sha256
+from ..io.atomic import atomic_write_bytes
 
 __all__ = ["write_shard", "load_split", "write_json_atomic"]
 
@@ -39,22 +39,29 @@ def write_json_atomic(path: str | os.PathLike, obj) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
-def load_split(directory: str | os.PathLike, split: str, verify: bool = False) -> dict[str, np.ndarray]:
+def load_split(directory: str | os.PathLike, split: str, verify: bool = True) -> dict[str, np.ndarray]:
     """Concatenate the shards of ``split`` listed in ``directory/manifest.json``.
 
-    With ``verify`` each shard's sha256 is checked against the manifest first.
+    Only the files the manifest lists are read, and (``verify``, the default) each file's sha256 is
+    checked against the manifest before its arrays are used; an unfinished data set (``"complete":
+    false``) is refused (:mod:`simulator.dataset.manifest`). ``verify=False`` skips the checksums only.
+
+    Raises
+    ------
+    simulator.errors.InputError
+        Naming the folder, the manifest or the shard at fault (a ``ValueError``).
     """
+    from .manifest import load_shard, read_manifest, split_entries
+
     directory = Path(directory)
-    manifest = json.loads((directory / "manifest.json").read_text())
-    entries = [f for f in manifest["files"] if f["split"] == split]
-    if not entries:
-        raise ValueError(f"split must be one of {sorted({f['split'] for f in manifest['files']})}, got {split!r}")
+    manifest = read_manifest(directory)
     parts: dict[str, list[np.ndarray]] = {}
-    for entry in entries:
-        path = directory / entry["name"]
-        if verify and file_sha256(path) != entry["sha256"]:
-            raise ValueError(f"{path} does not match the sha256 in the manifest: regenerate the data set")
-        with np.load(path, allow_pickle=False) as z:
-            for key in z.files:
-                parts.setdefault(key, []).append(z[key])
+    for entry in split_entries(manifest, split, directory):
+        if verify:
+            arrays = load_shard(directory, entry)
+        else:
+            with np.load(directory / entry["name"], allow_pickle=False) as z:
+                arrays = {key: z[key] for key in z.files}
+        for key, value in arrays.items():
+            parts.setdefault(key, []).append(value)
     return {k: np.concatenate(v) for k, v in parts.items()}

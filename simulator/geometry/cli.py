@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -17,15 +16,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..scene import SceneError, load_scene
+    from ..scene import load_scene
     from . import trace, write_xml
 
-    try:
-        scene = load_scene(args.scene, args.overrides)
-        result = trace(scene, beam_tilt=(args.beam_tilt_urad[0] * 1e-6, args.beam_tilt_urad[1] * 1e-6))
-    except (SceneError, ValueError, OSError) as error:
-        print(f"doublespot trace: {error}", file=sys.stderr)
-        return 2
+    # Errors are reported by simulator.cli.main: one line, exit 2.
+    scene = load_scene(args.scene, args.overrides)
+    result = trace(scene, beam_tilt=(args.beam_tilt_urad[0] * 1e-6, args.beam_tilt_urad[1] * 1e-6))
     if args.xml:
         write_xml(scene, args.xml)
     out = {"scene": scene.scene.name, "scene_hash": scene.scene_hash, **result.to_dict()}

@@ -1,7 +1,7 @@
 """The spot model: Fraunhofer intensity of a Gaussian-apodized, Seidel-aberrated pupil, evaluated by a
 matrix Fourier transform (MFT) in Dr.Jit directly on the detector's sub-pixel grid and binned to pixels.
 
-Physics (DESIGN.md): the image field at window position ``x`` (pixels, relative to the paraxial point) is
+Physics (docs/conventions.md): the image field at window position ``x`` (pixels, relative to the paraxial point) is
 
     U(x) = integral E(rho) exp(-i pi rho . x / p) d^2 rho,
 
@@ -213,13 +213,22 @@ class SpotModel:
         frac = self._alias_check(coeffs, centres, self.window, self.p)
         worst = int(np.argmax(frac)) if frac.size else 0
         if frac.size and frac[worst] > self.numerics.alias_tolerance:
-            raise SamplingError(
-                f"pupil sampling N={self.numerics.pupil_samples} (extent {self.grid.extent:.3f} R) cannot "
-                f"resolve the phase gradient of spot {worst}: {frac[worst]:.2e} of its pupil energy would "
-                f"alias into the {self.window} px window (tolerance {self.numerics.alias_tolerance:.1e}); "
-                f"raise pupil_samples or reduce the aberrations"
-            )
+            raise SamplingError(self._sampling_message(worst, frac[worst], coeffs[worst], centres[worst]))
         return frac
+
+    def _sampling_message(self, k: int, fraction: float, coeffs: np.ndarray, centre: np.ndarray) -> str:
+        """Why spot ``k`` aliases, naming what to change: its centre far outside the window, or the phase."""
+        head = (f"pupil sampling N={self.numerics.pupil_samples} (extent {self.grid.extent:.3f} R) cannot "
+                f"represent spot {k}: {fraction:.2e} of its pupil energy would alias into the {self.window} px "
+                f"window (tolerance {self.numerics.alias_tolerance:.1e})")
+        lo, hi = -0.5, self.window - 0.5
+        outside = float(np.max(np.maximum(lo - centre, centre - hi)))
+        if outside > 0:
+            return (f"{head}: its centre ({centre[0]:.6g}, {centre[1]:.6g}) px lies {outside:.3g} px outside the "
+                    f"window, and the sampled pupil repeats the image every {self.alias_period_px:.1f} px; give a "
+                    "centre inside or near the window (window coordinates, pixel [0, 0] at (0, 0))"
+                    + (" or reduce the aberrations" if np.any(coeffs != 0) else ""))
+        return f"{head}; raise pupil_samples or reduce the aberrations"
 
     def jacobian(self, seidel, centres, azimuth_rad=None, wrt: tuple[str, ...] = ("x", "y")) -> np.ndarray:
         """Derivatives of the pixel-integrated intensity, float64 (B, len(wrt), window, window).

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -12,13 +11,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import FrameFormatError
     from .preview import write_preview
 
-    try:
-        write_preview(args.frame, args.out, crop_px=args.crop_px)
-    except (FrameFormatError, ValueError, OSError) as error:
-        print(f"doublespot preview: {error}", file=sys.stderr)
-        return 2
+    write_preview(args.frame, args.out, crop_px=args.crop_px)  # errors: one line, exit 2 (simulator.cli.main)
     print(f"wrote {args.out}")
     return 0

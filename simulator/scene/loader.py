@@ -170,4 +170,6 @@ def load_scene(path: str | Path, overrides: Iterable[str] | Mapping[str, Any] | 
             data = tomllib.load(handle)
     except tomllib.TOMLDecodeError as error:
         raise SceneError(f"scene {path} is not valid TOML: {error}") from None
+    except UnicodeDecodeError as error:
+        raise SceneError(f"scene {path} is not a TOML text file (not UTF-8: {error}); pass a scenes/*.toml file") from None
     return scene_from_dict(data, overrides, source=str(path))

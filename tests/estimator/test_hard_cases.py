@@ -103,3 +103,34 @@ def test_spot_half_outside_window(name, spots):
         np.testing.assert_allclose(result.xy[:, 0], truth[:, 0], rtol=0, atol=1e-6)
     else:
         assert (result.xy[:, 0] > truth[:, 0] + 0.5).all()
+
+
+def test_unflagged_mle_results_lie_within_5_sigma_on_hard_cases():
+    """40 hard cases (fixed seed): Seidel coefficients uniform in +-4 pi, a quarter of the vectors at the
+    corners |S_i| = 4 pi; half the spots within 3 px of a window edge or up to 3 px beyond it; 1e1 to 1e7
+    photo-electrons (log-uniform) on 2 e- background and 3 e- read noise. Every result the MLE leaves
+    unflagged lies within 5 of its own sigma on both axes in at least 99 % of the cases (here: all), and
+    the flags do work: the results outside 5 sigma all carry one (TRUNCATED, MISFIT, NO_SIGNAL, ...)."""
+    from estimator.mle import MaximumLikelihood
+
+    mle = MaximumLikelihood()
+    rng = np.random.default_rng(0)
+    n, four_pi = 40, 4 * np.pi
+    seidel = rng.uniform(-four_pi, four_pi, (n, 5))
+    corner = rng.random(n) < 0.25
+    seidel[corner] = four_pi * rng.choice([-1.0, 1.0], (int(corner.sum()), 5))
+    truth = rng.uniform(3.0, 28.0, (n, 2))
+    edge = np.flatnonzero(rng.random(n) < 0.5)
+    axis = rng.integers(0, 2, edge.size)
+    truth[edge, axis] = np.where(rng.random(edge.size) < 0.5, rng.uniform(-3.0, 2.0, edge.size),
+                                 rng.uniform(29.0, 34.0, edge.size))
+    flux = 10 ** rng.uniform(1.0, 7.0, n)
+    image = mle.model(seidel, truth)
+    windows = rng.poisson(flux[:, None, None] * image + 2.0) + rng.normal(0.0, 3.0, image.shape)
+    result = mle.estimate(windows, seidel)
+    within = (np.abs(result.xy - truth) <= 5 * result.sigma_xy).all(axis=1)
+    unflagged = result.flags == 0
+    assert unflagged.sum() >= 15, "too few unflagged cases for the test to mean anything"
+    assert np.mean(within[unflagged]) >= 0.99, np.flatnonzero(unflagged & ~within)
+    assert (~within & ~unflagged).any()  # hard enough: some results are off, and flagged
+    assert result.count(Flag.TRUNCATED) > 0 and result.count(Flag.MISFIT) > 0

@@ -17,6 +17,7 @@ from estimator.net.predict import NetPredictor
 from estimator.net.size import PAPER_GFLOPS, PAPER_PARAMETERS, model_size
 from estimator.net.train import TrainConfig, bias_loss, lr_factor, perturb_condition, train
 from simulator.cli import main
+from simulator.dataset.manifest import write_manifest
 
 torch.set_num_threads(1)
 
@@ -54,7 +55,7 @@ def _write_dataset(folder: Path, sizes: dict[str, list[int]], seed: int = 7) -> 
             arrays["index"] = arrays["index"] + offset
             offset += n
             np.savez(folder / f"{split}-{k:03d}.npz", **arrays)
-    (folder / "manifest.json").write_text(json.dumps({"seed": seed, "sizes": sizes}))
+    write_manifest(folder, {"seed": seed, "sizes": sizes})  # lists the shards with their sha256
     return folder
 
 

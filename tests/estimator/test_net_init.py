@@ -15,6 +15,7 @@ from estimator.net.data import load_split
 from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation
 from estimator.net.train import LOG, TrainConfig, rmse_px, train
 from simulator.cli import main
+from simulator.dataset.manifest import write_manifest
 
 torch.set_num_threads(1)
 
@@ -38,7 +39,7 @@ def _write_dataset(folder: Path, sizes: dict[str, int], seed: int = 3) -> Path:
         np.savez(folder / f"{split}-000.npz", windows=windows.astype(np.float32), seidel=seidel, bias_xy=bias,
                  index=np.arange(offset, offset + n, dtype=np.int64))
         offset += n
-    (folder / "manifest.json").write_text(json.dumps({"seed": seed, "sizes": sizes}))
+    write_manifest(folder, {"seed": seed, "sizes": sizes})  # lists the shards with their sha256
     return folder
 
 
@@ -151,7 +152,7 @@ class _Stop(Exception):
 def test_no_dropout_flag_sets_every_rate_to_zero(monkeypatch, tmp_path):
     seen = {}
 
-    def record(config, resume=False):
+    def record(config, resume=False, overwrite=False):
         seen["config"] = config
         raise _Stop
 
