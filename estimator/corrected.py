@@ -28,10 +28,14 @@ background (its damping is scale-free). The bias of the noiseless window therefo
 ``S`` and ``B`` used to render it; they are estimated from the window all the same (the estimate renders
 the window the data would have, and ``S`` enters ``sigma_xy``).
 
-Flags. A window flagged by the base estimator keeps its flags and its base position (no correction). A
+Flags. A window flagged by the base estimator keeps its flags and its base position (no correction; the
+bits in ``correct_flags``, e.g. ``NOT_CONVERGED``, are corrected all the same and keep their flags). A
 correction is abandoned, with :attr:`~estimator.base.Flag.FALLBACK` and the base position, where an
-offset is not finite or larger than ``max_correction_px`` (default: the window size), where the base
-estimator flags the model window, or where an iterate leaves the window's pixel area.
+offset is not finite or larger than ``max_correction_px`` (default: the window size), where an iterate
+leaves the window's pixel area, or where the base estimator flags the model window even after
+:data:`RETRIES` re-renders, each halfway towards the window centre (a spot near the edge, rendered at its
+biased estimate, moves by the bias once more and may leave the window; the bias of a translated spot is
+nearly the same, and the next pass refines the position).
 
 Uncertainty. ``sigma_xy`` is the base estimator's, propagated through the correction: ``gfit``'s own
 (least-squares covariance scaled by the residual variance); for ``atcog`` and ``windowed`` the first-order
@@ -68,7 +72,7 @@ import numpy as np
 from estimator.base import Estimate, Estimator, Flag, register, validate_azimuth, validate_inputs
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
 from estimator.gfit import GaussianFit, gaussian_profile
-from estimator.windowed import FWHM_PER_SIGMA, WindowedCentroid, half_light_radius
+from estimator.windowed import WindowedCentroid
 
 __all__ = [
     "CACHE_TABLES",
@@ -89,6 +93,8 @@ CACHE_TABLES = 4096
 
 TABULATE_MODES = ("auto", "on", "off")
 UPDATE_RULES = ("fixed-point", "broyden")
+RETRIES = 2
+"""Re-renders, each halfway to the window centre, of a model window the base estimator flags."""
 
 _TABLES: collections.OrderedDict[tuple, np.ndarray] = collections.OrderedDict()
 _PRIORS: collections.Counter[tuple] = collections.Counter()  # (scope, prior key) -> tables held
@@ -230,6 +236,13 @@ class ModelCorrected(Estimator):
         one call.
     max_correction_px : float or None
         Largest offset applied per axis, px (``None``: the window size); a larger one is ``FALLBACK``.
+    update : {"fixed-point", "broyden"}
+        ``x_{k+1} = x_0 - offset_k`` (default), or from the second pass on the quasi-Newton step
+        ``x_k - J^-1 (base(m_k) - x_0)`` with Broyden's estimate ``J`` of ``d base(model(x)) / dx`` (fewer
+        passes where the bias changes across the window, e.g. a wide spot near the window's edge).
+    correct_flags : int
+        :class:`~estimator.base.Flag` bits of the base estimator whose windows are corrected all the same
+        (they keep the flags), e.g. ``4`` (``NOT_CONVERGED``); never ``NO_SIGNAL`` or ``INVALID``. Default 0.
     """
 
     base: ClassVar[str] = ""
@@ -251,6 +264,7 @@ class ModelCorrected(Estimator):
     cache: bool = True
     max_correction_px: float | None = None
     update: str = "fixed-point"
+    correct_flags: int = 0
 
     def __post_init__(self) -> None:
         if self.base not in BASES:
@@ -261,17 +275,23 @@ class ModelCorrected(Estimator):
                 raise ValueError(f"{name}: {value!r} must be an integer in [{lo}, {hi}]")
         for name in ("gain_e_per_adu", "prior_quantum_rad", "alias_tolerance"):
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                    math.isfinite(value) and value > 0):
                 raise ValueError(f"{name}: {value!r} must be a finite number > 0")
         if self.max_correction_px is not None and not (
                 isinstance(self.max_correction_px, (int, float)) and math.isfinite(self.max_correction_px)
                 and self.max_correction_px > 0):
             raise ValueError(f"max_correction_px: {self.max_correction_px!r} must be a finite number > 0 or None")
+        if isinstance(self.correct_flags, bool) or not isinstance(self.correct_flags, (int, np.integer)) or \
+                not 0 <= int(self.correct_flags) <= 255 or int(self.correct_flags) & int(Flag.NO_SIGNAL | Flag.INVALID):
+            raise ValueError(f"correct_flags: {self.correct_flags!r} must be an integer of Flag bits in [0, 255] "
+                             "without NO_SIGNAL or INVALID (e.g. 4, NOT_CONVERGED)")
         if self.update not in UPDATE_RULES:
             raise ValueError(f"update: {self.update!r} must be one of {UPDATE_RULES}")
         if self.tabulate not in TABULATE_MODES:
             raise ValueError(f"tabulate: {self.tabulate!r} must be one of {TABULATE_MODES}")
-        if isinstance(self.window, bool) or not isinstance(self.window, (int, np.integer)) or not 4 <= self.window <= 512:
+        if isinstance(self.window, bool) or not isinstance(self.window, (int, np.integer)) or not (
+                4 <= self.window <= 512):
             raise ValueError(f"window: {self.window!r} must be an integer in [4, 512] pixels")
         if not isinstance(self.base_options, Mapping):
             raise ValueError(f"base_options: {self.base_options!r} must be a mapping of {self.base} options")
@@ -365,8 +385,8 @@ class ModelCorrected(Estimator):
         if h != self.window or wd != self.window:
             raise ValueError(f"windows: size {h} x {wd} does not match the model window {self.window} "
                              f"(construct the estimator with window={h})")
-        if isinstance(self._base, GaussianFit):
-            base, params = self._base.fit(w)
+        if isinstance(self._base, (GaussianFit, WindowedCentroid)):
+            base, params = self._base.fit(w)        # gfit: its parameters; windowed: its window sigma
         else:
             base, params = self._base.estimate(w), None
         x0 = base.xy
@@ -380,7 +400,7 @@ class ModelCorrected(Estimator):
         offset = np.zeros((n, 2))
         corrected = np.zeros(n, dtype=bool)
         tabulated = np.zeros(n, dtype=bool)
-        todo = np.flatnonzero(flags == 0)
+        todo = np.flatnonzero((flags & ~np.uint8(self.correct_flags)) == 0)
         if self.passes == 0 or todo.size == 0:
             return Correction(x0.copy(), sigma, flags, x0, history, offset, signal, bkg, corrected, tabulated)
 
@@ -390,6 +410,7 @@ class ModelCorrected(Estimator):
         tabulated[todo] = use_table
         lim = float(self.window if self.max_correction_px is None else self.max_correction_px)
         lo, hi = -0.5, np.array([wd - 0.5, h - 0.5])
+        centre = np.array([(wd - 1) / 2.0, (h - 1) / 2.0])
         m = todo.size
         start = x0[todo]
         xk = start.copy()
@@ -405,18 +426,31 @@ class ModelCorrected(Estimator):
             if a.size == 0:
                 break
             need_signal = k == 0
-            o_k, energy, valid = self._offsets(w[todo[a]], seidel[a], az[a], xk[a], bkg[todo[a]], noise[todo[a]],
-                                               None if known is None else known[a], use_table[a], need_signal,
-                                               s_todo[a], tables)
+            args = (w[todo[a]], seidel[a], az[a])
+            rest = (bkg[todo[a]], noise[todo[a]], None if known is None else known[a], use_table[a], need_signal,
+                    s_todo[a])
+            pos = xk[a].copy()
+            o_k, energy, valid = self._offsets(*args, pos, *rest, tables)
+            for _ in range(RETRIES):
+                # The base estimator flags a model window whose spot it loses (near the edge: a render at a
+                # biased estimate adds the bias once more): take the offset halfway to the window centre,
+                # where the bias of a translated spot is nearly the same; the next pass refines it.
+                r = np.flatnonzero(~valid)
+                if r.size == 0:
+                    break
+                pos[r] = 0.5 * (pos[r] + centre)
+                sub = tuple(v[r] for v in args), tuple(None if v is None or np.ndim(v) == 0 else v[r] for v in rest)
+                o_r, e_r, v_r = self._offsets(*sub[0], pos[r], *sub[1][:4], need_signal, sub[1][5], tables)
+                o_k[r], energy[r], valid[r] = o_r, e_r, v_r
             if need_signal:
                 s_todo[a] = self._signal(w[todo[a]], bkg[todo[a]], noise[todo[a]], energy) if known is None \
                     else known[a]
-            g_k = xk[a] + o_k                                   # the base estimate of the model window
+            g_k = pos + o_k                                     # the base estimate of the model window
             if k > 0:
-                jac[a] = _broyden(jac[a], xk[a] - prev_x[a], g_k - prev_g[a])
+                jac[a] = _broyden(jac[a], pos - prev_x[a], g_k - prev_g[a])
             new = start[a] - o_k                                # fixed point: x_{k+1} = x_0 - offset_k
             if self.update == "broyden" and k > 0:
-                new = _newton_step(jac[a], xk[a], g_k - start[a], new)
+                new = _newton_step(jac[a], pos, g_k - start[a], new)
             good = valid & np.all(np.isfinite(o_k), axis=1) & np.all(np.abs(o_k) <= lim, axis=1)
             good &= np.all(np.abs(start[a] - new) <= lim, axis=1) & np.all((new >= lo) & (new <= hi), axis=1)
             bad = a[~good]
@@ -424,7 +458,7 @@ class ModelCorrected(Estimator):
             flags[todo[bad]] |= np.uint8(Flag.FALLBACK)
             history[1:, todo[bad]] = x0[todo[bad]]
             g = a[good]
-            prev_x[g], prev_g[g] = xk[g], g_k[good]
+            prev_x[g], prev_g[g] = pos[good], g_k[good]
             off[g] = start[g] - new[good]
             xk[g] = new[good]
             history[k + 1:, todo[g]] = new[good]
@@ -479,7 +513,7 @@ class ModelCorrected(Estimator):
             signal = self._signal(windows, bkg, noise, energy)
         model_windows = signal[:, None, None] * unit + bkg[:, None, None]
         result = self._base.estimate(model_windows)
-        return result.xy - pos, energy, result.flags == 0
+        return result.xy - pos, energy, (result.flags & ~np.uint8(self.correct_flags)) == 0
 
     def _offsets(self, windows, seidel, az, pos, bkg, noise, known, use_table, need_signal, signal, tables):
         n = pos.shape[0]
@@ -612,16 +646,15 @@ class ModelCorrected(Estimator):
             ok = total > 0
             safe = np.where(ok, total, 1.0)
             num = np.stack([np.einsum("bw,bw->b", col, dx ** 2), np.einsum("bh,bh->b", row, dy ** 2)], axis=1)
-            # A single pixel above the threshold has no first-order sensitivity (its centroid is its centre):
-            # it gets the uniform spread over one pixel, 1 / sqrt(12) px.
-            floor = np.where(above.sum(axis=(1, 2)) <= 1, 1.0 / np.sqrt(12.0), 0.0)
-            out[ok] = np.maximum(np.sqrt(num[ok]) / safe[ok, None], floor[ok, None])
+            # Pixels above the threshold in a single column (row) leave x (y) no first-order sensitivity (the
+            # centroid is that column): that axis gets the uniform spread over one pixel, 1 / sqrt(12) px.
+            spans = np.stack([(above.any(axis=1)).sum(axis=1), (above.any(axis=2)).sum(axis=1)], axis=1)
+            floor = np.where(spans <= 1, 1.0 / np.sqrt(12.0), 0.0)
+            out[ok] = np.maximum(np.sqrt(num[ok]) / safe[ok, None], floor[ok])
         elif isinstance(self._base, WindowedCentroid):
             excess = windows - bkg[:, None, None]
             var = noise[:, None, None] ** 2 + np.maximum(excess, 0.0) / gain
-            start = AdaptiveThresholdCoG(border=self._base.border)._estimate_local(windows, None)
-            r50 = half_light_radius(excess, start.xy)
-            s_win = np.clip(2.0 * r50 / FWHM_PER_SIGMA, self._base.min_sigma_px, min(h, w) / 2.0)
+            s_win = params
             wx = np.exp(-0.5 * dx ** 2 / s_win[:, None] ** 2)
             wy = np.exp(-0.5 * dy ** 2 / s_win[:, None] ** 2)
             num_x = np.einsum("bh,bhw,bw->b", wy ** 2, var, (wx * dx) ** 2)
@@ -649,17 +682,21 @@ class ModelCorrected(Estimator):
             p = params[idx]
             ex, ex_c, ex_l = gaussian_profile(p[:, 0], p[:, 2], w)
             ey, ey_c, ey_l = gaussian_profile(p[:, 1], p[:, 3], h)
-            amp = p[:, 4, None, None]
-            cols = [amp * ey[:, :, None] * ex_c[:, None, :], amp * ey_c[:, :, None] * ex[:, None, :],
-                    amp * ey[:, :, None] * ex_l[:, None, :], amp * ey_l[:, :, None] * ex[:, None, :],
-                    ey[:, :, None] * ex[:, None, :], np.ones((idx.size, h, w))]
+            amp = p[:, 4, None]
+            # Each Jacobian column is an outer product u_t (rows) x v_t (columns), as in the fit itself:
+            # (x0, y0, log sx, log sy, A, b).
+            u = np.stack([amp * ey, amp * ey_c, amp * ey, amp * ey_l, ey, np.ones_like(ey)], axis=1)
+            v = np.stack([ex_c, ex, ex_l, ex, ex, np.ones_like(ex)], axis=1)
+            var = noise[idx, None, None] ** 2 + np.maximum(windows[idx] - bkg[idx, None, None], 0.0) / gain
+            hess = np.matmul(u, u.transpose(0, 2, 1)) * np.matmul(v, v.transpose(0, 2, 1))
+            k = u.shape[1]
+            uu = (u[:, :, None, :] * u[:, None, :, :]).reshape(idx.size, k * k, h)    # u_p u_q per row
+            vv = (v[:, :, None, :] * v[:, None, :, :]).reshape(idx.size, k * k, w)    # v_p v_q per column
+            meat = np.einsum("nmj,nmj->nm", np.matmul(uu, var), vv).reshape(idx.size, k, k)
             if circular:
-                cols = [cols[0], cols[1], cols[2] + cols[3], cols[4], cols[5]]
-            jac = np.stack(cols, axis=1).reshape(idx.size, len(cols), h * w)
-            var = (noise[idx, None] ** 2 + np.maximum(windows[idx] - bkg[idx, None, None], 0.0).reshape(idx.size, -1)
-                   / gain)
-            hess = np.einsum("npk,nqk->npq", jac, jac)
-            meat = np.einsum("npk,nk,nqk->npq", jac, var, jac)
+                m = np.array([[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 1, 1, 0, 0], [0, 0, 0, 0, 1, 0],
+                              [0, 0, 0, 0, 0, 1]], dtype=np.float64)
+                hess, meat = m @ hess @ m.T, m @ meat @ m.T
             with np.errstate(invalid="ignore", over="ignore"):
                 inv = np.linalg.pinv(hess)
                 cov = inv @ meat @ inv

@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, Flag, register
+from estimator.base import Estimate, Estimator, Flag, register, validate_inputs
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
 
 __all__ = ["WindowedCentroid", "half_light_radius"]
@@ -91,6 +92,15 @@ class WindowedCentroid(Estimator):
             raise ValueError(f"max_iter: {self.max_iter!r} must be an integer >= 1")
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
+        return self._fit_all(windows)[0]
+
+    def fit(self, windows: Any) -> tuple[Estimate, np.ndarray]:
+        """Centroid ``(B, H, W)`` windows (any real dtype; checked as by :meth:`estimate`): the window-pixel
+        :class:`~estimator.base.Estimate` (no origins) and the Gaussian window's sigma ``s_win`` ``(B,)`` px
+        that each iteration used."""
+        return self._fit_all(validate_inputs(windows)[0])
+
+    def _fit_all(self, windows: np.ndarray) -> tuple[Estimate, np.ndarray]:
         b, h, w = windows.shape
         start = AdaptiveThresholdCoG(border=self.border)._estimate_local(windows, None)
         bkg, _ = border_statistics(windows, self.border)
@@ -132,4 +142,4 @@ class WindowedCentroid(Estimator):
         xy[failed] = start.xy[failed]
         flags[failed] |= np.uint8(Flag.FALLBACK)
         flags[active & ~converged] |= np.uint8(Flag.NOT_CONVERGED)
-        return Estimate(xy, None, flags)
+        return Estimate(xy, None, flags), sigma_win

@@ -122,6 +122,33 @@ def test_a_correction_larger_than_allowed_is_a_fallback(spots):
     np.testing.assert_allclose(result.xy[0], estimator.get("atcog")(windows[:1])[0], rtol=0, atol=1e-12)
 
 
+def test_a_model_window_lost_at_the_biased_estimate_is_retried_nearer_the_centre(model):
+    # Strong coma and tilt move the spot ~6 px towards the edge; the model rendered at that estimate moves
+    # another 6 px and the Gaussian fit loses it; the offset taken halfway to the centre rescues the pass.
+    seidel = np.array([[-12.29, -9.29, -12.12, 6.08, -11.73]])
+    truth = np.array([[10.69, 18.67]])
+    windows = noiseless(model, seidel, truth)
+    res = estimator.get("gfit-mc").correct(windows, seidel)
+    assert res.base_xy[0, 0] < 5.0 and not res.flags.any() and res.corrected.all()
+    np.testing.assert_allclose(res.xy, truth, rtol=0, atol=0.02)
+
+
+def test_correct_flags_lets_chosen_base_flags_through(model):
+    windows = np.full((1, 32, 32), 7.5)
+    with pytest.raises(ValueError, match="correct_flags"):
+        estimator.get("atcog-mc", correct_flags=int(Flag.NO_SIGNAL))
+    est = estimator.get("windowed-mc", correct_flags=int(Flag.NOT_CONVERGED))
+    assert est.correct(windows, np.zeros((1, 5))).flags[0] == Flag.NO_SIGNAL
+    # One iteration of the windowed centroid leaves a comatic spot unconverged: corrected all the same.
+    prior = np.array([[0.5, 3.0, 1.0, 0.5, 2.0]])
+    window = noiseless(model, prior, np.array([[15.4, 15.8]]))
+    plain = estimator.get("windowed-mc", base_options={"max_iter": 1}).correct(window, prior)
+    let = estimator.get("windowed-mc", base_options={"max_iter": 1}, correct_flags=int(Flag.NOT_CONVERGED)).correct(
+        window, prior)
+    assert plain.flags[0] == Flag.NOT_CONVERGED and not plain.corrected[0]
+    assert let.flags[0] == Flag.NOT_CONVERGED and let.corrected[0]
+
+
 def test_tables_match_the_rendered_correction_and_are_shared(model):
     rng = np.random.default_rng(5)
     frames = 40

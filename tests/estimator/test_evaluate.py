@@ -227,7 +227,7 @@ def test_evaluate_quick_writes_every_key_for_every_available_estimator(dataset, 
     assert report["threads"] == 1 and report["command"].startswith("doublespot evaluate --data")
     assert isinstance(report["below_crlb"], list) and set(report["pareto_front"]) <= available
     sens = report["prior_sensitivity"]["estimators"]
-    assert set(sens) == {"mle", "net", "net-notoken"}
+    assert set(sens) == {"mle", "net", "net-notoken", "atcog-mc", "windowed-mc", "gfit-mc"} | ({"net-paper"} & available)
     assert all(set(v) == {"exact", "gamma=0.05", "gamma=0.1", "gamma=0.2", "zero"} for v in sens.values())
     # the network without the condition token cannot depend on the prior: one RMSE in every column
     assert len({row["rmse_px"] for row in sens["net-notoken"].values()}) == 1
