@@ -39,15 +39,18 @@ def main(argv=None) -> int:
     if args.checkpoint is None:
         torch.manual_seed(args.seed)
         model, label = AberrationConditionedNet(), f"paper-size network, random initialisation (seed {args.seed})"
+        metadata = None
     else:
         state = load_checkpoint(args.checkpoint)
         model = model_from_checkpoint(state)
+        metadata = {k: state[k] for k in ("input_range", "optics") if state.get(k) is not None}
         label = (f"checkpoint {args.checkpoint} (epoch {state['epoch'] + 1}, best validation RMSE "
                  f"{state['best_val_rmse_px']:.3g} px, condition token: {model.config.condition})")
     command = "python scripts/bench_onnx.py" + "".join(f" {a}" for a in (argv if argv is not None else sys.argv[1:]))
     with tempfile.TemporaryDirectory() as tmp:
         report = benchmark_report(model, label, Path(tmp) / "model.onnx", command, np.random.default_rng(args.seed),
-                                  batches=(1, args.batch), threads=tuple(args.threads), budget_s=args.budget_s)
+                                  batches=(1, args.batch), threads=tuple(args.threads), budget_s=args.budget_s,
+                                  metadata=metadata)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "onnx-throughput.json").write_text(json.dumps(report, indent=2) + "\n")

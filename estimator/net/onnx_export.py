@@ -12,6 +12,20 @@ name        shape        dtype     meaning
 ``bias_px`` (B, 2)       float32   predicted CoG bias (dx, dy) = CoG - truth, px, x = column, y = row
 =========== ============ ========= ===================================================================
 
+A robust network (``NetConfig(design="robust")``, the estimator ``net``) is exported without its float64
+preprocessing, which runs outside the graph (:mod:`estimator.net.inputs`, shared with PyTorch inference):
+
+============= ============ ========= =================================================================
+name          shape        dtype     meaning
+============= ============ ========= =================================================================
+``windows``   (B, 32, 32)  float32   prepared windows (background-subtracted, divided by the peak)
+``condition`` (B, 8)       float32   six window-frame aberration components (rad) and two level features
+``offset``    (B, 4)       float32   offset (dx, dy) px from the robust start, and (log sigma_x, log sigma_y)
+============= ============ ========= =================================================================
+
+Its training range and optics travel in the metadata (``input_range``, ``optics``), so
+:meth:`OnnxPredictor.predict` gives the same positions, sigma and flags as ``estimator.get("net")``.
+
 ``B`` is a dynamic axis. A network trained without the condition token (``net-notoken``) is exported with
 the same two inputs; its ``priors`` input is present and unused, so one caller serves both variants.
 The opset is :data:`ONNX_OPSET` (17, the first with ``LayerNormalization``), written by PyTorch's
@@ -39,12 +53,12 @@ import numpy as np
 import torch
 
 from estimator.net.checkpoint import load_checkpoint, model_from_checkpoint
-from estimator.net.model import N_SEIDEL, WINDOW_PX, AberrationConditionedNet
-from estimator.net.predict import check_inputs
+from estimator.net.model import N_CONDITION_ROBUST, N_SEIDEL, WINDOW_PX, AberrationConditionedNet
+from estimator.net.predict import check_inputs, robust_positions
 
 __all__ = [
     "ONNX_OPSET", "OPSET_RANGE", "PARITY_ATOL_PX", "PARITY_RTOL", "PAPER_EDGE_PROJECTION", "METADATA_PREFIX",
-    "export_onnx", "export_checkpoint", "OnnxPredictor", "torch_bias", "parity", "parity_tolerance_px",
+    "export_onnx", "export_checkpoint", "OnnxPredictor", "torch_bias", "parity", "parity_tolerance_px", "robust_parity",
     "spot_inputs", "random_inputs",
     "measure_throughput", "throughput_markdown",
 ]
@@ -78,6 +92,15 @@ PAPER_EDGE_PROJECTION = {
 
 INPUT_NAMES = ("windows", "priors")
 OUTPUT_NAME = "bias_px"
+ROBUST_INPUT_NAMES = ("windows", "condition")
+ROBUST_OUTPUT_NAME = "offset"
+
+
+def _io(model: AberrationConditionedNet) -> tuple[tuple[str, str], str, int]:
+    """Input names, output name and condition width of ``model``'s design."""
+    if model.config.design == "robust":
+        return ROBUST_INPUT_NAMES, ROBUST_OUTPUT_NAME, N_CONDITION_ROBUST
+    return INPUT_NAMES, OUTPUT_NAME, N_SEIDEL
 
 
 def _check_opset(opset: int) -> int:
@@ -116,7 +139,8 @@ def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = 
     opset = _check_opset(opset)
     path = Path(path)
     net = copy.deepcopy(model).to("cpu").eval()
-    example = (torch.full((2, WINDOW_PX, WINDOW_PX), 10.0), torch.zeros(2, N_SEIDEL))
+    inputs, output, width = _io(net)
+    example = (torch.full((2, WINDOW_PX, WINDOW_PX), 10.0), torch.zeros(2, width))
     tmp = path.with_name(path.name + ".tmp")
     with warnings.catch_warnings():
         # The model's shape checks become trace constants: right for the fixed 32x32 window; the batch
@@ -129,16 +153,21 @@ def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = 
         with torch.enable_grad():
             torch.onnx.export(
                 net, example, str(tmp), dynamo=False, opset_version=opset,
-                input_names=list(INPUT_NAMES), output_names=[OUTPUT_NAME],
-                dynamic_axes={"windows": {0: "batch"}, "priors": {0: "batch"}, OUTPUT_NAME: {0: "batch"}},
+                input_names=list(inputs), output_names=[output],
+                dynamic_axes={inputs[0]: {0: "batch"}, inputs[1]: {0: "batch"}, output: {0: "batch"}},
             )
     proto = onnx.load(str(tmp))
-    if "priors" not in {i.name for i in proto.graph.input}:
+    if inputs[1] not in {i.name for i in proto.graph.input}:
         # The exporter drops an input the graph never reads (net-notoken); restore it, unused.
-        proto.graph.input.append(helper.make_tensor_value_info("priors", TensorProto.FLOAT, ["batch", N_SEIDEL]))
+        proto.graph.input.append(helper.make_tensor_value_info(inputs[1], TensorProto.FLOAT, ["batch", width]))
     docs = {"windows": "raw windows (B, 32, 32), photo-electrons, [sample, row, col]",
             "priors": "Seidel prior (B, 5) rad [S1..S5]" + ("" if net.config.condition else "; unused (net-notoken)"),
             OUTPUT_NAME: "CoG bias (dx, dy) px, x = column, y = row"}
+    if inputs == ROBUST_INPUT_NAMES:
+        docs = {"windows": "prepared windows (B, 32, 32): (window - border median) / peak above it",
+                "condition": "(B, 8): S1, S2 cos, S2 sin, S3 cos 2, S3 sin 2, S4 (rad), log10 peak e-, "
+                             "log10 noise/peak" + ("" if net.config.condition else "; aberration unused"),
+                ROBUST_OUTPUT_NAME: "(B, 4): offset (dx, dy) px from the robust start, log sigma_x, log sigma_y"}
     for value in list(proto.graph.input) + list(proto.graph.output):
         value.doc_string = docs[value.name]
     entries = {"net_config": net.config.to_dict(), "normalisation": net.normalisation.to_dict(),
@@ -146,7 +175,9 @@ def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = 
                **(metadata or {})}
     helper.set_model_props(proto, {METADATA_PREFIX + key: value if isinstance(value, str) else json.dumps(value)
                                    for key, value in entries.items()})
-    proto.doc_string = "doublespot aberration-conditioned network: windows + priors -> CoG bias (px)"
+    proto.doc_string = ("doublespot aberration-conditioned network: " +
+                        ("prepared windows + condition -> offset and log sigma (px)" if inputs == ROBUST_INPUT_NAMES
+                         else "windows + priors -> CoG bias (px)"))
     onnx.checker.check_model(proto, full_check=True)
     onnx.save(proto, str(tmp))
     os.replace(tmp, path)
@@ -159,6 +190,9 @@ def export_checkpoint(checkpoint: str | Path, path: str | Path, opset: int = ONN
     state = load_checkpoint(checkpoint)
     meta = {"manifest_hash": str(state.get("manifest_hash", "")), "epoch": state.get("epoch"),
             "checkpoint": Path(checkpoint).name}
+    for key in ("input_range", "optics"):
+        if state.get(key) is not None:
+            meta[key] = state[key]
     return export_onnx(model_from_checkpoint(state), path, opset=opset, metadata=meta)
 
 
@@ -205,17 +239,41 @@ class OnnxPredictor:
         self.path, self.threads, self.batch_size = path, threads, batch_size
         self.session = _session(path, threads)
         names = tuple(i.name for i in self.session.get_inputs())
-        if names != INPUT_NAMES:
-            raise ValueError(f"path = {str(path)!r}: graph inputs {names}, expected {INPUT_NAMES}")
+        if names not in (INPUT_NAMES, ROBUST_INPUT_NAMES):
+            raise ValueError(f"path = {str(path)!r}: graph inputs {names}, expected {INPUT_NAMES} or "
+                             f"{ROBUST_INPUT_NAMES}")
+        self.design = "robust" if names == ROBUST_INPUT_NAMES else "paper"
         meta = self.session.get_modelmeta().custom_metadata_map
         self.metadata: dict[str, str] = {k[len(METADATA_PREFIX):]: v for k, v in meta.items()
                                          if k.startswith(METADATA_PREFIX)}
         self.condition = json.loads(self.metadata.get("condition", "true"))
+        self.input_range = json.loads(self.metadata["input_range"]) if "input_range" in self.metadata else None
+        optics = json.loads(self.metadata.get("optics", "{}"))
+        self.pixels_per_lambda_f_over_d = float(optics.get("pixels_per_lambda_f_over_d", 1.5))
+
+    def forward_prepared(self, windows: np.ndarray, condition: np.ndarray) -> np.ndarray:
+        """``(B, 4)`` float64 raw output of a robust graph on prepared inputs."""
+        out = np.empty((windows.shape[0], 4), dtype=np.float64)
+        for start in range(0, windows.shape[0], self.batch_size):
+            stop = start + self.batch_size
+            feeds = {"windows": np.ascontiguousarray(windows[start:stop], dtype=np.float32),
+                     "condition": np.ascontiguousarray(condition[start:stop], dtype=np.float32)}
+            out[start:stop] = self.session.run([ROBUST_OUTPUT_NAME], feeds)[0]
+        return out
+
+    def predict(self, windows: Any, priors: Any, azimuth_rad: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Window-pixel positions, sigma and flags of a robust export, as ``NetPredictor.predict``."""
+        if self.design != "robust":
+            raise ValueError(f"path = {str(self.path)!r}: predict needs a robust export (use predict_bias)")
+        return robust_positions(windows, priors, azimuth_rad, self.pixels_per_lambda_f_over_d, self.input_range,
+                                self.forward_prepared)
 
     def predict_bias(self, windows: np.ndarray, priors: np.ndarray) -> np.ndarray:
         """Predicted CoG bias (dx, dy), float64 (B, 2) px, for windows (B, 32, 32) in photo-electrons
         ([row, col]) and Seidel priors (B, 5) rad (unused by a ``net-notoken`` export)."""
         windows, priors = check_inputs(windows, priors)
+        if self.design != "paper":
+            raise ValueError(f"path = {str(self.path)!r}: a robust export predicts positions; use predict")
         out = np.empty((windows.shape[0], 2), dtype=np.float64)
         for start in range(0, windows.shape[0], self.batch_size):
             stop = start + self.batch_size
@@ -259,6 +317,35 @@ def parity(model: AberrationConditionedNet, predictor: OnnxPredictor, windows: n
     tolerance = parity_tolerance_px(scale)
     return {"max_abs_diff_px": diff, "max_abs_bias_px": scale, "tolerance_px": tolerance,
             "n": int(reference.shape[0]), "ok": diff <= tolerance}
+
+
+def robust_parity(model: AberrationConditionedNet, predictor: OnnxPredictor, windows: np.ndarray,
+                  priors: np.ndarray, azimuth_rad: Any = None) -> dict[str, float]:
+    """:func:`parity` for a robust network: onnxruntime against PyTorch on the same windows, through the
+    same float64 preprocessing; compares the positions (px) and the relative difference of sigma."""
+    from estimator.net.inputs import prepare
+    from estimator.net.predict import out_of_range  # noqa: F401  (same module as robust_positions)
+
+    windows, priors = check_inputs(windows, priors)
+    phi = np.zeros(windows.shape[0]) if azimuth_rad is None else np.broadcast_to(azimuth_rad, (windows.shape[0],))
+    p = predictor.pixels_per_lambda_f_over_d
+    net = copy.deepcopy(model).to("cpu").eval()
+
+    @torch.no_grad()
+    def torch_forward(w: np.ndarray, c: np.ndarray) -> np.ndarray:
+        return net(torch.as_tensor(w), torch.as_tensor(c)).to(torch.float64).numpy()
+
+    ref_xy, ref_sigma, _ = robust_positions(windows, priors, phi, p, predictor.input_range, torch_forward)
+    xy, sigma, _ = predictor.predict(windows, priors, phi)
+    inputs = prepare(windows.astype(np.float64), priors, phi, p)
+    scale = float(np.max(np.abs(ref_xy - inputs.start_xy + inputs.tilt_xy)))
+    ok = np.isfinite(ref_sigma)
+    diff = float(np.max(np.abs(xy - ref_xy)))
+    sigma_rel = float(np.max(np.abs(sigma[ok] / ref_sigma[ok] - 1))) if ok.any() else 0.0
+    tolerance = parity_tolerance_px(scale)
+    return {"max_abs_diff_px": diff, "max_abs_bias_px": scale, "tolerance_px": tolerance,
+            "max_rel_diff_sigma": sigma_rel, "n": int(windows.shape[0]),
+            "ok": diff <= tolerance and sigma_rel <= 10 * PARITY_RTOL}
 
 
 def parity_tolerance_px(max_abs_bias_px: float) -> float:
@@ -331,7 +418,11 @@ def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, b
         if t < 1:
             raise ValueError(f"threads: {t} must be >= 1")
     net = copy.deepcopy(model).to("cpu").eval()
+    names, output, width = _io(net)
     windows, priors = random_inputs(max(batches), rng)
+    if width != N_SEIDEL:  # the robust graph's condition: six aberration components and two level features
+        priors = np.concatenate([rng.uniform(-np.pi, np.pi, (max(batches), width - 2)),
+                                 rng.uniform(-2.0, 0.0, (max(batches), 2))], axis=1)
     saved = torch.get_num_threads()
     records = []
     try:
@@ -347,7 +438,7 @@ def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, b
                         net(wt, st)
 
                 def onnx_call():
-                    session.run([OUTPUT_NAME], {"windows": w32, "priors": s32})
+                    session.run([output], {names[0]: w32, names[1]: s32})
 
                 for backend, call in (("pytorch", torch_call), ("onnxruntime", onnx_call)):
                     times = _time_calls(call, budget_s, min_calls, warmup)
@@ -406,7 +497,8 @@ def throughput_markdown(report: dict[str, Any]) -> str:
 
 def benchmark_report(model: AberrationConditionedNet, model_label: str, onnx_path: str | Path, command: str,
                      rng: np.random.Generator, batches: tuple[int, ...] = (1, 1024), threads: tuple[int, ...] = (1, 2),
-                     budget_s: float = 3.0, n_parity: int = 256, n_spots: int = 64) -> dict[str, Any]:
+                     budget_s: float = 3.0, n_parity: int = 256, n_spots: int = 64,
+                     metadata: dict[str, Any] | None = None) -> dict[str, Any]:
     """Export ``model`` to ``onnx_path``, check parity on :func:`random_inputs` and :func:`spot_inputs`,
     measure throughput (:func:`measure_throughput`) and return the report that
     :func:`throughput_markdown` renders, with the machine (load average before and after) and versions."""
@@ -417,11 +509,12 @@ def benchmark_report(model: AberrationConditionedNet, model_label: str, onnx_pat
 
     machine = machine_info()
     load_before = machine.pop("load_average")
-    export_onnx(model, onnx_path)
+    export_onnx(model, onnx_path, metadata=metadata)
     predictor = OnnxPredictor(onnx_path)
+    check = robust_parity if model.config.design == "robust" else parity
     report_parity = {
-        "random windows": parity(model, predictor, *random_inputs(n_parity, rng)),
-        "data-set spot windows": parity(model, predictor, *spot_inputs(n_spots, seed=int(rng.integers(2**31)))),
+        "random windows": check(model, predictor, *random_inputs(n_parity, rng)),
+        "data-set spot windows": check(model, predictor, *spot_inputs(n_spots, seed=int(rng.integers(2**31)))),
     }
     records = measure_throughput(model, onnx_path, batches=batches, threads=threads, rng=rng, budget_s=budget_s)
     machine["load_average_before"] = load_before

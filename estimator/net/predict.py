@@ -122,42 +122,52 @@ class NetPredictor:
             out[start:stop] = self.model(w, c).to(torch.float64).cpu().numpy()
         return out
 
-    def predict(self, windows: Any, priors: Any, azimuth_rad: Any = None,
-                forward: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Window-pixel positions of a robust network (module ``estimator.net.inputs``).
-
-        Parameters
-        ----------
-        windows : array_like
-            ``(B, 32, 32)`` photo-electrons, finite.
-        priors : array_like
-            ``(B, 5)`` Seidel priors in radians in the frame at ``azimuth_rad``, finite.
-        azimuth_rad : float or array_like or None
-            Scalar or ``(B,)`` azimuth of the priors' frame, any finite angle (None: 0).
-        forward : callable, optional
-            ``forward(windows, condition) -> (B, 4)`` in place of the PyTorch model (the ONNX runner).
-
-        Returns
-        -------
-        xy : ``(B, 2)`` float64 window px ``start + offset - tilt`` (the window centre where ``NO_SIGNAL``).
-        sigma_xy : ``(B, 2)`` float64 px, the network's one-sigma per axis (inf where ``NO_SIGNAL``).
-        flags : ``(B,)`` uint8 ``NO_SIGNAL`` (no pixel above the start's threshold), ``OUT_OF_RANGE``.
-        """
-        from estimator.base import Flag, validate_azimuth, window_centre
-        from estimator.net.inputs import prepare
-
-        windows, priors = check_inputs(windows, priors)
-        phi = validate_azimuth(azimuth_rad, windows.shape[0])
+    def predict(self, windows: Any, priors: Any, azimuth_rad: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Window-pixel positions, sigma and flags of a robust network (:func:`robust_positions`)."""
         if self.design != "robust":
             raise ValueError(f"checkpoint {str(self.checkpoint)!r}: predict needs a robust network; this one is "
                              f"{self.design!r} (use predict_bias)")
-        inputs = prepare(windows.astype(np.float64), priors, phi, self.pixels_per_lambda_f_over_d)
-        raw = (forward or self.forward_prepared)(inputs.windows, inputs.condition)
-        xy = inputs.start_xy + raw[:, :2] - inputs.tilt_xy
-        sigma = np.exp(np.clip(raw[:, 2:], np.log(1e-5), np.log(1e2)))
-        flags = inputs.flags.copy()
-        flags[out_of_range(inputs.condition, self.input_range)] |= np.uint8(Flag.OUT_OF_RANGE)
-        none = (flags & np.uint8(Flag.NO_SIGNAL)) != 0
-        xy[none] = window_centre(windows.shape)
-        sigma[none] = np.inf
-        return xy, sigma, flags
+        return robust_positions(windows, priors, azimuth_rad, self.pixels_per_lambda_f_over_d, self.input_range,
+                                self.forward_prepared)
+
+
+def robust_positions(windows: Any, priors: Any, azimuth_rad: Any, pixels_per_lambda_f_over_d: float,
+                     input_range: dict | None, forward: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Positions of a robust network (module ``estimator.net.inputs``), for PyTorch and onnxruntime alike.
+
+    Parameters
+    ----------
+    windows : array_like
+        ``(B, 32, 32)`` photo-electrons, finite.
+    priors : array_like
+        ``(B, 5)`` Seidel priors in radians in the frame at ``azimuth_rad``, finite.
+    azimuth_rad : float or array_like or None
+        Scalar or ``(B,)`` azimuth of the priors' frame, any finite angle (None: 0).
+    pixels_per_lambda_f_over_d : float
+        ``p`` of the training set (the tilt's shift is ``p / pi`` px per radian).
+    input_range : dict or None
+        The training range of the condition (``OUT_OF_RANGE``).
+    forward : callable
+        ``forward(windows, condition) -> (B, 4)`` float64: the network on prepared inputs.
+
+    Returns
+    -------
+    xy : ``(B, 2)`` float64 window px ``start + offset - tilt`` (the window centre where ``NO_SIGNAL``).
+    sigma_xy : ``(B, 2)`` float64 px, the network's one-sigma per axis (inf where ``NO_SIGNAL``).
+    flags : ``(B,)`` uint8 ``NO_SIGNAL`` (no pixel above the start's threshold), ``OUT_OF_RANGE``.
+    """
+    from estimator.base import Flag, validate_azimuth, window_centre
+    from estimator.net.inputs import prepare
+
+    windows, priors = check_inputs(windows, priors)
+    phi = validate_azimuth(azimuth_rad, windows.shape[0])
+    inputs = prepare(windows.astype(np.float64), priors, phi, pixels_per_lambda_f_over_d)
+    raw = np.asarray(forward(inputs.windows, inputs.condition), dtype=np.float64)
+    xy = inputs.start_xy + raw[:, :2] - inputs.tilt_xy
+    sigma = np.exp(np.clip(raw[:, 2:], np.log(1e-5), np.log(1e2)))
+    flags = inputs.flags.copy()
+    flags[out_of_range(inputs.condition, input_range)] |= np.uint8(Flag.OUT_OF_RANGE)
+    none = (flags & np.uint8(Flag.NO_SIGNAL)) != 0
+    xy[none] = window_centre(windows.shape)
+    sigma[none] = np.inf
+    return xy, sigma, flags

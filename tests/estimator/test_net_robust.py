@@ -179,3 +179,25 @@ def test_estimators_refuse_a_checkpoint_of_the_other_design(robust_run, tmp_path
     root, _ = robust_run
     with pytest.raises(ValueError, match="net"):
         estimator.get("net-paper", checkpoint=root / "run" / "best.pt")
+
+
+def test_onnx_export_of_a_robust_network_gives_the_same_positions_sigma_and_flags(robust_run, tmp_path):
+    from estimator.net.checkpoint import load_checkpoint, model_from_checkpoint
+    from estimator.net.onnx_export import OnnxPredictor, export_checkpoint, robust_parity
+
+    root, config = robust_run
+    path = export_checkpoint(root / "run" / "best.pt", tmp_path / "net.onnx")
+    onnx_net = OnnxPredictor(path)
+    assert onnx_net.design == "robust" and onnx_net.input_range is not None
+    samples = make_samples(config, np.arange(2000, 2016), spot_model(config))
+    torch_net = NetPredictor(root / "run" / "best.pt")
+    args = (samples["windows"], samples["seidel"] * 2.0, samples["azimuth_rad"])   # some out of range
+    (xy_t, s_t, f_t), (xy_o, s_o, f_o) = torch_net.predict(*args), onnx_net.predict(*args)
+    np.testing.assert_array_equal(f_t, f_o)
+    np.testing.assert_allclose(xy_o, xy_t, atol=1e-5)
+    np.testing.assert_allclose(s_o, s_t, rtol=1e-4)
+    report = robust_parity(model_from_checkpoint(load_checkpoint(root / "run" / "best.pt")), onnx_net,
+                           samples["windows"], samples["seidel"], samples["azimuth_rad"])
+    assert report["ok"] and report["n"] == 16
+    with pytest.raises(ValueError, match="priors"):
+        onnx_net.predict(samples["windows"], np.full((16, 5), np.nan))
