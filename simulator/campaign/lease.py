@@ -26,6 +26,8 @@ import uuid
 from collections.abc import Iterator
 from pathlib import Path
 
+from simulator.errors import RefusedError
+
 __all__ = ["LOCK_NAME", "HEARTBEAT_S", "STALE_S", "CampaignLockedError", "LeaseLostError", "hold_folder",
            "check_lease"]
 
@@ -36,8 +38,9 @@ HEARTBEAT_S = 5.0
 STALE_S = 60.0
 
 
-class CampaignLockedError(OSError, RuntimeError):
-    """Another run holds the campaign folder (one driver per folder)."""
+class CampaignLockedError(RefusedError, OSError, RuntimeError):
+    """Another run holds the campaign folder (one driver per folder); an ``OSError`` and, as before, a
+    ``RuntimeError``."""
 
 
 class LeaseLostError(OSError):

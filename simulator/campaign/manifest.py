@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from simulator.errors import RefusedError
 from simulator.io.atomic import atomic_write_bytes, file_sha256
 
 __all__ = [
@@ -47,11 +48,11 @@ _FORMAT_VERSION = 1
 _PATTERN = "frame_{index:06d}.exr"
 
 
-class CampaignMismatchError(ValueError):
+class CampaignMismatchError(RefusedError):
     """A folder already holds (part of) a campaign with another identity."""
 
 
-class ForeignFileError(FileExistsError):
+class ForeignFileError(RefusedError, FileExistsError):
     """A file no doublespot campaign wrote holds a frame's name; it is never overwritten or deleted."""
 
 

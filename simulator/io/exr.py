@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 import OpenEXR
 
+from simulator.errors import InputError
 from simulator.io.atomic import atomic_write_bytes
 from simulator.io.truth import truth_from_json, truth_to_json
 
@@ -60,7 +61,7 @@ LOSSLESS_COMPRESSIONS: dict[str, OpenEXR.Compression] = {
 _LOSSY = ("DWAA", "DWAB", "PXR24", "B44", "B44A")
 
 
-class FrameFormatError(ValueError):
+class FrameFormatError(InputError):
     """A file is not a readable frame: not OpenEXR, truncated, or without the expected channel/truth."""
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import UsageError
+
 __all__ = ["BYTES_PER_PIXEL", "FrameTooLargeError", "available_memory_bytes", "frame_memory_bytes",
            "check_frame_memory"]
 
@@ -18,7 +20,7 @@ BYTES_PER_PIXEL = 48
 _GIB = float(1 << 30)
 
 
-class FrameTooLargeError(ValueError):
+class FrameTooLargeError(UsageError):
     """A frame needs more memory than the machine has available."""
 
 

@@ -44,7 +44,7 @@ def _contents(folder: Path) -> dict[str, bytes | None]:
 @pytest.fixture
 def reference(tmp_path_factory):
     folder = tmp_path_factory.mktemp("reference")
-    _run(SMALL, folder, n=10)
+    _run(SMALL, folder, n=16)
     return folder
 
 
@@ -56,7 +56,7 @@ def test_sigkilled_driver_leaves_no_process_and_resume_is_byte_identical(tmp_pat
         sys.path.insert(0, {HELPERS!r})
         from campaign_helpers import SCENE_HASH, SEED, SlowFrames
         from simulator.campaign import run_campaign
-        run_campaign(SlowFrames(0.3), 10, {str(out)!r}, workers=2, scene_hash=SCENE_HASH, seed=SEED,
+        run_campaign(SlowFrames(0.5), 16, {str(out)!r}, workers=2, scene_hash=SCENE_HASH, seed=SEED,
                      progress=False)
     """)
     driver = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
@@ -75,15 +75,16 @@ def test_sigkilled_driver_leaves_no_process_and_resume_is_byte_identical(tmp_pat
         driver.communicate(timeout=5)
         while session_members(driver.pid) and time.monotonic() - killed < 5:
             time.sleep(0.05)
-        assert session_members(driver.pid) == set(), "processes of the killed render are still alive"
+        alive = session_members(driver.pid)
+        assert alive == set(), f"processes of the killed render are still alive: {alive} of {workers}"
         left = _contents(out)
-        time.sleep(0.6)  # a surviving worker would finish its 0.3 s frame and rename it into place
+        time.sleep(1.0)  # a surviving worker would finish its 0.5 s frame and rename it into place
         assert _contents(out) == left
     finally:
         if driver.poll() is None:
             os.killpg(driver.pid, signal.SIGKILL)
             driver.wait()
-    summary = _run(SMALL, out, n=10)
+    summary = _run(SMALL, out, n=16)
     # A frame renamed into place just before the kill, but not yet in the manifest, is adopted (sealed).
     assert summary.rendered and len(summary.skipped) + len(summary.adopted) >= 2
     assert fingerprint(out) == fingerprint(reference)
@@ -187,7 +188,7 @@ def test_only_the_projects_own_temporary_files_are_cleaned_up(tmp_path, referenc
     for name, data in keep.items():
         (out / name).write_bytes(data)
     (out / ".doublespot-frame_000001.exr.k2j4_x.partial").write_bytes(b"interrupted write")
-    summary = _run(SMALL, out, n=10)
+    summary = _run(SMALL, out, n=16)
     assert summary.partials_removed == ("frame_000001.exr",)
     assert {name: (out / name).read_bytes() for name in keep} == keep
     assert not (out / ".doublespot-frame_000001.exr.k2j4_x.partial").exists()
