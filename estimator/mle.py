@@ -27,7 +27,13 @@ Algorithm (all spots at once, one Python loop over iterations only):
    1e10 (no ascent direction left at float rounding: converged), or after ``max_iter`` iterations
    (``Flag.NOT_CONVERGED``). A spot whose position leaves the window by more than ``margin_px`` or turns
    non-finite stops with ``Flag.FALLBACK`` and returns its start. A fitted flux below
-   ``min_flux_sigma`` times its own bound is ``Flag.NO_SIGNAL`` (the position is not identified).
+   ``min_flux_sigma`` times its own bound is ``Flag.NO_SIGNAL`` (the position is not identified; the fit's
+   position is kept). A window without signal (:func:`without_signal`: every pixel <= 0 or every pixel
+   equal) is not fitted: ``Flag.NO_SIGNAL`` at the window centre with an infinite covariance.
+4. Honest flags at the solution: ``Flag.TRUNCATED`` where the fitted spot keeps less than
+   ``min_energy_fraction`` of its light inside the window, ``Flag.MISFIT`` where the fit's deviance lies
+   more than ``max_misfit_sigma`` of its standard deviations above its degrees of freedom
+   (:meth:`MaximumLikelihood.misfit_sigma`).
 
 Cost: each iteration evaluates the model once at the trial point and its ``(x, y)`` Jacobian once at
 every accepted point, for the still-active spots only; both are float64 numpy arrays whatever the model's

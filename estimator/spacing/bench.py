@@ -1,6 +1,8 @@
 """Spacing invariance end to end on the rendered wedge bench (paper Section 4).
 
-Per frame of a campaign folder (``doublespot render``): :func:`simulator.io.read_frame` ->
+Per frame a campaign folder's manifest records (``doublespot render``), checked against its recorded sha256
+as it is read (:func:`simulator.campaign.verified.read_recorded_frame`; a bad frame is an error, or is left
+out and counted with ``skip_bad_frames``): :func:`simulator.io.read_frame` ->
 :func:`simulator.detection.frame_to_electrons` -> :func:`simulator.detection.detect_spots` (the scene's
 parameters, in e-) -> the front and rear windows -> priors -> every estimator -> the spacing, compared with
 the truth of the frame's EXR header (the paraxial points of its ``front`` and ``rear`` spots).

@@ -2,7 +2,9 @@
 
 Per frame of one or more campaign folders (``doublespot render``), in this order:
 
-1. :func:`simulator.io.read_frame` -> :func:`simulator.detection.frame_to_electrons` (ADU frames of a scene
+1. the file checked against the sha256 its campaign manifest records and read
+   (:func:`simulator.campaign.verified.read_recorded_frame`; a bad frame is an error, or is skipped and
+   listed with ``skip_bad_frames``) -> :func:`simulator.detection.frame_to_electrons` (ADU frames of a scene
    with ``[detector.adc]`` become photo-electrons, ``(adu - offset_adu) * gain_e_per_adu``; frames in e-
    stay as they are), so the windows carry the synthetic set's unit and scale (photo-electrons, gain 1);
 2. :func:`simulator.detection.detect_spots` with the scene's parameters (in e-); a frame without a
