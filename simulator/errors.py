@@ -11,12 +11,14 @@ the library did before these existed) keeps working.
 """
 from __future__ import annotations
 
+import os
 import sys
 import traceback
+from pathlib import Path
 from typing import TextIO
 
 __all__ = ["DoublespotError", "UsageError", "InputError", "ChecksumError", "RefusedError", "EXPECTED",
-           "EXIT_ERROR", "format_error", "report"]
+           "EXIT_ERROR", "check_output_folder", "format_error", "report"]
 
 EXIT_ERROR = 2
 """Exit status of every expected failure (the status argparse uses for a bad command line)."""
@@ -46,6 +48,18 @@ EXPECTED: tuple[type[BaseException], ...] = (DoublespotError, ValueError, OSErro
 """What :func:`simulator.cli.main` reports as one line: this package's errors, the ``ValueError`` of every
 argument and input check, and the ``OSError`` family (missing file, permission, a folder where a file
 was expected, a full disk)."""
+
+
+def check_output_folder(path: str | os.PathLike, option: str = "--out") -> None:
+    """Raise :class:`UsageError` naming ``option`` when ``path`` cannot become a folder (it, or the nearest
+    part of it that exists, is a file); creates nothing, so a command can check before its long work."""
+    path = Path(path)
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        what = "is a file" if probe == path else f"lies below {str(probe)!r}, which is a file"
+        raise UsageError(f"{option} {str(path)!r} {what}, not a folder")
 
 
 def format_error(command: str, error: BaseException) -> str:

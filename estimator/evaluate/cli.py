@@ -83,9 +83,9 @@ def run(args: argparse.Namespace) -> int:
         conditions_n=args.conditions_n if args.conditions_n is not None else (20 if args.quick else 200),
     )
     command = canonical_command(args)
-    from pathlib import Path
+    from simulator.errors import check_output_folder
 
-    Path(args.out).mkdir(parents=True, exist_ok=True)  # an --out that cannot be a folder fails now, not at the end
+    check_output_folder(args.out)  # an --out that cannot be a folder fails now, not after the evaluation
     result = evaluate(settings, command=command)
     figures = [] if args.no_figures else write_figures(result.report, result.errors, args.out, STEM,
                                                        np.random.default_rng(settings.seed))

@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     from estimator.spacing.roster import build_roster
     from estimator.spacing.simulated import SimulatedConfig, run_simulated
     from simulator.render.benchmark import machine_info
-    from simulator.errors import UsageError
+    from simulator.errors import UsageError, check_output_folder
     from simulator.scene import load_scene
 
     _check(args)
@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
     if not targets and not simulated:
         targets, simulated = list(DEFAULT_SCENES), True
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_output_folder(out)
     # Every target, its scene and its estimators are checked before the simulated test or any rendering.
     plan = []
     for target in targets:
@@ -127,6 +127,7 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"SCENE_OR_DIR: {target!r} is neither a campaign folder nor a scene file "
                              f"(relative to {os.getcwd()!r}){hint}")
         plan.append((path, scene, path.is_dir(), build_roster(bench.bench_optics(scene), only, options)))
+    out.mkdir(parents=True, exist_ok=True)
     sim_section, sim_results = None, []
     if simulated:
         n_sim = args.sim_frames or (QUICK_SIM_FRAMES if args.quick else FULL_SIM_FRAMES)

@@ -68,7 +68,7 @@ def test_evaluate_checks_names_and_options_before_the_bound(capsys, dataset, tmp
           "max_iter: 0 must be an integer in [1, 10000]")
     fails(capsys, ["evaluate", "--data", dataset, "--estimators", "mle", "--set", "mle.bogus=1", "--out", out],
           "options for 'mle'", "bogus")
-    assert not (out / "accuracy-vs-time.json").exists()
+    assert not out.exists()  # not even the folder
 
 
 @pytest.mark.parametrize("argv, needles", [
@@ -85,7 +85,10 @@ def test_evaluate_refuses_bad_options(capsys, dataset, tmp_path, argv, needles):
 def test_evaluate_with_an_out_that_is_a_file_fails_at_once(capsys, dataset, tmp_path):
     blocker = tmp_path / "report"
     blocker.write_text("not a folder")
-    fails(capsys, ["evaluate", "--data", dataset, "--estimators", "cog", "--out", blocker], "report")
+    fails(capsys, ["evaluate", "--data", dataset, "--estimators", "cog", "--out", blocker],
+          f"--out '{blocker}' is a file, not a folder")
+    fails(capsys, ["evaluate", "--data", dataset, "--estimators", "cog", "--out", blocker / "sub"],
+          f"lies below '{blocker}', which is a file")
     assert blocker.read_text() == "not a folder"
 
 
@@ -141,7 +144,7 @@ def test_preview_names_a_missing_and_a_truncated_frame(capsys, tmp_path, campaig
 def test_spacing_names_a_target_that_is_neither_folder_nor_scene(capsys, tmp_path):
     fails(capsys, ["spacing", tmp_path / "nowhere", "--out", tmp_path / "out", "--no-figures"],
           "SCENE_OR_DIR", "nowhere", "neither a campaign folder nor a scene file")
-    assert not (tmp_path / "out" / "spacing.json").exists()
+    assert not (tmp_path / "out").exists()
 
 
 def test_spacing_outside_the_repository_root_names_scene(capsys, tmp_path, campaign, monkeypatch):
