@@ -138,11 +138,20 @@ class TrainResult:
     wall_s: float
     init_val_rmse_px: float | None = None
     """Validation RMSE of the ``--init`` weights before any step (``None`` without ``--init``)."""
+    selection: str = "val_rmse_px"
+    """What picks ``best.pt`` and stops early: ``val_rmse_px`` (paper design) or ``val_nll`` (robust)."""
+    best_val_score: float | None = None
+    init_val_score: float | None = None
 
     @property
     def improved_on_init(self) -> bool | None:
-        """Whether the best epoch beat the initial weights on validation (``None`` without ``--init``)."""
-        return None if self.init_val_rmse_px is None else self.best_val_rmse_px < self.init_val_rmse_px
+        """Whether the best epoch beat the initial weights on the selection metric (``None`` without
+        ``--init``)."""
+        if self.init_val_rmse_px is None:
+            return None
+        if self.best_val_score is not None and self.init_val_score is not None:
+            return self.best_val_score < self.init_val_score
+        return self.best_val_rmse_px < self.init_val_rmse_px
 
 
 def lr_factor(step: int, warmup_steps: int, total_steps: int, final_ratio: float) -> float:
@@ -202,6 +211,21 @@ def rmse_px(model: AberrationConditionedNet, data: SpotTensors, batch_size: int 
         total += err.pow(2).sum().cpu()
     model.train(was_training)
     return math.sqrt(float(total) / max(1, len(data)))
+
+
+@torch.no_grad()
+def nll_score(model: AberrationConditionedNet, data: SpotTensors, batch_size: int = 1024) -> float:
+    """Mean per-spot Gaussian NLL (:func:`gaussian_nll`, beta 0) of a robust network on ``data`` (eval mode):
+    the robust design's selection metric, which weighs every spot by its own predicted sigma."""
+    was_training = model.training
+    model.eval()
+    total = 0.0
+    for start in range(0, len(data), batch_size):
+        pred = model(data.windows[start : start + batch_size], data.seidel[start : start + batch_size])
+        n = pred.shape[0]
+        total += float(gaussian_nll(pred, data.bias_px[start : start + batch_size], model.bias_scale_px)) * n
+    model.train(was_training)
+    return total / max(1, len(data))
 
 
 def initial_state(config: TrainConfig) -> tuple[dict[str, Any], TrainConfig]:
@@ -356,7 +380,13 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
     noise_gen = torch.Generator(device=device).manual_seed(config.seed + 2)
 
     start_epoch, best_rmse, best_epoch, bad_epochs, history, wall_before = 0, math.inf, -1, 0, [], 0.0
-    init_val = None
+    init_val = init_score = None
+    selection = "val_nll" if robust else "val_rmse_px"
+
+    def score_of(rmse: float) -> float:
+        return nll_score(model, val_set) if robust else rmse
+
+    best_score = math.inf
     if state is not None:
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
@@ -368,6 +398,8 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         noise_gen.set_state(state["rng"]["noise"])
         start_epoch = state["epoch"] + 1
         best_rmse, best_epoch, bad_epochs = state["best_val_rmse_px"], state["best_epoch"], state["bad_epochs"]
+        best_score = state.get("best_val_score", best_rmse)
+        init_score = state.get("init_val_score")
         history, wall_before = list(state["history"]), state["wall_s"]
         init_val = state.get("init_val_rmse_px")
 
@@ -375,8 +407,9 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
     init_record = {}
     if init is not None and state is None:
         init_val = rmse_px(model, val_set)
+        init_score = score_of(init_val)
         init_record = {"init_checkpoint": config.init_checkpoint, "init_sha256": config.init_sha256,
-                       "init_val_rmse_px": init_val}
+                       "init_val_rmse_px": init_val, "init_val_score": init_score, "selection": selection}
     _log(log_path, {
         "event": "resume" if state is not None else "start",
         "time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
@@ -430,6 +463,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             bar.set_postfix(loss=f"{loss_sum / seen:.4g}", val_rmse=f"{history[-1]['val_rmse_px']:.4g}"
                             if history else "-")
         val_rmse = rmse_px(model, val_set)
+        val_score = score_of(val_rmse)
         last_epoch_s = time.perf_counter() - epoch_start
         record = {
             "event": "epoch",
@@ -437,14 +471,15 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             "train_loss": loss_sum / seen,
             "train_rmse_px": math.sqrt(sq_err_px / seen),
             "val_rmse_px": val_rmse,
+            **({"val_nll": val_score} if robust else {}),
             "lr": optimizer.param_groups[0]["lr"],
             "epoch_s": last_epoch_s,
             "wall_s": wall_before + time.perf_counter() - session_start,
         }
         history.append(record)
-        improved = val_rmse < best_rmse
+        improved = val_score < best_score
         if improved:
-            best_rmse, best_epoch, bad_epochs = val_rmse, epoch, 0
+            best_rmse, best_score, best_epoch, bad_epochs = val_rmse, val_score, epoch, 0
         else:
             bad_epochs += 1
         checkpoint = {
@@ -464,6 +499,9 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
                 "noise": noise_gen.get_state(),
             },
             "best_val_rmse_px": best_rmse,
+            "best_val_score": best_score,
+            "selection": selection,
+            "init_val_score": init_score,
             "best_epoch": best_epoch,
             "bad_epochs": bad_epochs,
             "history": history,
@@ -486,10 +524,11 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
 
     wall_s = wall_before + time.perf_counter() - session_start
     result = TrainResult(out_dir=out_dir, epochs_done=epoch + 1, stop_reason=stop_reason, best_epoch=best_epoch,
-                         best_val_rmse_px=best_rmse, wall_s=wall_s, init_val_rmse_px=init_val)
+                         best_val_rmse_px=best_rmse, wall_s=wall_s, init_val_rmse_px=init_val,
+                         selection=selection, best_val_score=best_score, init_val_score=init_score)
     end = {"event": "end", "reason": stop_reason, "epochs_done": epoch + 1, "best_epoch": best_epoch,
-           "best_val_rmse_px": best_rmse, "wall_s": wall_s}
+           "best_val_rmse_px": best_rmse, "selection": selection, "best_val_score": best_score, "wall_s": wall_s}
     if init_val is not None:
-        end |= {"init_val_rmse_px": init_val, "improved_on_init": result.improved_on_init}
+        end |= {"init_val_rmse_px": init_val, "init_val_score": init_score, "improved_on_init": result.improved_on_init}
     _log(log_path, end)
     return result

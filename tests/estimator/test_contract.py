@@ -12,7 +12,8 @@ import estimator
 from estimator import Estimate, Flag
 from estimator import base
 
-EXPECTED = {"cog", "tcog", "atcog", "iwcog", "gfit", "windowed", "mle", "net", "atcog-mc", "windowed-mc", "gfit-mc"}
+EXPECTED = {"cog", "tcog", "atcog", "iwcog", "gfit", "windowed", "mle", "net", "net-paper", "net-notoken",
+            "atcog-mc", "windowed-mc", "gfit-mc"}
 NAMES = sorted(set(estimator.names()) | EXPECTED)
 
 # Noiseless, well-contained pixel-integrated Gaussian (sigma 1.6 px, >= 9 sigma from every edge).
@@ -31,7 +32,7 @@ DEFAULT_NOISELESS_TOL_PX = 0.05
 # The network runs in float32: torch's CPU kernels block a batch of one differently from a batch of
 # many, which changes the rounding of a bias of a few px by ~1e-7 px (float32 eps times the bias scale
 # and the accumulation depth); 1e-5 px bounds that with a margin. Everything else is float64: 1e-12.
-BATCH_TOL_PX = {"net": 1e-5, "net-notoken": 1e-5}
+BATCH_TOL_PX = {"net": 1e-5, "net-paper": 1e-5, "net-notoken": 1e-5}
 
 
 def noiseless_tolerance(name: str, est: estimator.Estimator) -> float:

@@ -25,7 +25,8 @@ PAPER = Path("/work/shared/paper/aberration-conditioned-centroiding.md")
 ESTIMATOR_KEYS = {"rmse_px", "rmse_x_px", "rmse_y_px", "median_err_px", "p95_err_px", "bias_x_px", "bias_y_px",
                   "rmse_over_crlb", "spots_per_s", "spots_per_s_single", "flags", "by_snr_bin"}
 BIN_KEYS = {"snr_db_lo", "snr_db_hi", "n", "rmse_px", "crlb_px", "rmse_over_crlb"}
-FLAG_KEYS = {"no_signal", "fallback", "not_converged", "outside_window", "invalid", "any"}
+FLAG_KEYS = {"no_signal", "fallback", "not_converged", "outside_window", "invalid", "out_of_range", "truncated",
+             "misfit", "any"}
 
 
 @pytest.fixture(scope="module")
@@ -38,7 +39,7 @@ def dataset(tmp_path_factory) -> Path:
     return out
 
 
-def _tiny_run(dataset: Path, out: Path, condition: bool) -> Path:
+def _tiny_run(dataset: Path, out: Path, condition: bool, design: str = "paper") -> Path:
     """A tiny network trained for one epoch on the tiny data set (as ``test_net.py``); its ``best.pt``."""
     import torch
 
@@ -47,7 +48,9 @@ def _tiny_run(dataset: Path, out: Path, condition: bool) -> Path:
 
     torch.set_num_threads(1)
     train(TrainConfig(data_dir=str(dataset), out_dir=str(out), net=NetConfig(conv_channels=(4, 4, 8, 8, 8, 8),
-                      head_widths=(16, 8), condition=condition), epochs=1, batch_size=16, lr=3e-3,
+                      head_widths=(16, 8), condition=condition, design=design,
+                      **({"conv_dropout": 0.0, "head_dropout": 0.0} if design == "robust" else {})),
+                      epochs=1, batch_size=16, lr=3e-3,
                       warmup_epochs=0.5, threads=1, progress=False))
     return out / "best.pt"
 
@@ -56,6 +59,12 @@ def _tiny_run(dataset: Path, out: Path, condition: bool) -> Path:
 def checkpoint(dataset, tmp_path_factory) -> Path:
     """A tiny conditioned network."""
     return _tiny_run(dataset, tmp_path_factory.mktemp("run"), True)
+
+
+@pytest.fixture(scope="module")
+def checkpoint_robust(dataset, tmp_path_factory) -> Path:
+    """A tiny network of the robust design (``net``)."""
+    return _tiny_run(dataset, tmp_path_factory.mktemp("run-robust"), True, "robust")
 
 
 @pytest.fixture(scope="module")
@@ -169,13 +178,13 @@ def test_net_registration_does_not_import_torch():
     subprocess.run([sys.executable, "-c", code], check=True, cwd=Path(__file__).resolve().parents[2])
 
 
-def test_net_returns_cog_minus_predicted_bias(dataset, checkpoint):
+def test_paper_net_returns_cog_minus_predicted_bias(dataset, checkpoint):
     """Through the interface: xy = CoG + origin - bias(window, prior) to 1e-12 px at frame coordinates of
     ~1e3 px; batch of one equals the batch; a conditioned checkpoint is refused as net-notoken."""
     from simulator.dataset import load_split
 
     test = load_split(dataset, "test")
-    est = estimator.get("net", checkpoint=checkpoint)
+    est = estimator.get("net-paper", checkpoint=checkpoint)
     origins = np.tile([1500.0, 733.0], (test["windows"].shape[0], 1))
     result = est.estimate(test["windows"], test["seidel"], origins)
     cog, _ = weighted_centroid(test["windows"].astype(np.float64))
@@ -205,14 +214,16 @@ def restore_drjit_threads():
 
 
 def test_evaluate_quick_writes_every_key_for_every_available_estimator(dataset, checkpoint, checkpoint_notoken,
-                                                                        tmp_path, capsys, restore_drjit_threads):
+                                                                        checkpoint_robust, tmp_path, capsys,
+                                                                        restore_drjit_threads):
     out = tmp_path / "bench"
     assert main(["evaluate", "--data", str(dataset), "--split", "test", "--quick", "--conditions-n", "2",
-                 "--set", f"net.checkpoint={checkpoint}", "--set", f"net-notoken.checkpoint={checkpoint_notoken}",
+                 "--set", f"net.checkpoint={checkpoint_robust}", "--set", f"net-paper.checkpoint={checkpoint}",
+                 "--set", f"net-notoken.checkpoint={checkpoint_notoken}",
                  "--threads", "1", "--out", str(out)]) == 0
     report = json.loads((out / "accuracy-vs-time.json").read_text())
     available = set(estimator.names())
-    assert set(report["estimators"]) == available and {"net", "net-notoken"} <= available
+    assert set(report["estimators"]) == available and {"net", "net-paper", "net-notoken"} <= available
     assert report["skipped"] == {}
     n = report["data"]["n"]
     assert n == 12 and report["data"]["split"] == "test" and len(report["data"]["manifest_sha256"]) == 64
@@ -227,17 +238,22 @@ def test_evaluate_quick_writes_every_key_for_every_available_estimator(dataset, 
     assert report["threads"] == 1 and report["command"].startswith("doublespot evaluate --data")
     assert isinstance(report["below_crlb"], list) and set(report["pareto_front"]) <= available
     sens = report["prior_sensitivity"]["estimators"]
-    assert set(sens) == {"mle", "net", "net-notoken", "atcog-mc", "windowed-mc", "gfit-mc"} | ({"net-paper"} & available)
+    assert set(sens) == {"mle", "net", "net-paper", "net-notoken", "atcog-mc", "windowed-mc", "gfit-mc"}
     assert all(set(v) == {"exact", "gamma=0.05", "gamma=0.1", "gamma=0.2", "zero"} for v in sens.values())
     # the network without the condition token cannot depend on the prior: one RMSE in every column
     assert len({row["rmse_px"] for row in sens["net-notoken"].values()}) == 1
     assert len({row["rmse_px"] for row in sens["net"].values()}) > 1
+    assert len({row["rmse_px"] for row in sens["net-paper"].values()}) > 1
+    # the robust net reports its own sigma, so its rows carry the coverage; the paper's network has none
+    assert 0.0 <= report["estimators"]["net"]["coverage_1sigma"] <= 1.0
+    assert all("coverage_1sigma" in b for b in report["estimators"]["net"]["by_snr_bin"])
+    assert "coverage_1sigma" not in report["estimators"]["net-paper"]
     abl = report["ablation"]
-    assert abl["estimators"] == ["net", "net-notoken"] and len(abl["by_snr_bin"]) == 5
-    assert abl["overall"]["net"]["rmse_px"] == report["estimators"]["net"]["rmse_px"]
+    assert abl["estimators"] == ["net-paper", "net-notoken"] and len(abl["by_snr_bin"]) == 5
+    assert abl["overall"]["net-paper"]["rmse_px"] == report["estimators"]["net-paper"]["rmse_px"]
     assert abl["overall"]["rmse_ratio_without_over_with"] == pytest.approx(
-        report["estimators"]["net-notoken"]["rmse_px"] / report["estimators"]["net"]["rmse_px"])
-    assert abl["subset"]["net zero prior"] == sens["net"]["zero"]
+        report["estimators"]["net-notoken"]["rmse_px"] / report["estimators"]["net-paper"]["rmse_px"])
+    assert abl["subset"]["net-paper zero prior"] == sens["net-paper"]["zero"]
     assert abl["subset"]["net-notoken"] == sens["net-notoken"]["exact"]
     conds = report["conditions"]["conditions"]
     assert len(conds) == 18 and all(set(c["estimators"]) == available and c["n"] == 2 for c in conds)
