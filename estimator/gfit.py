@@ -20,6 +20,7 @@ from scipy.special import ndtr
 
 from estimator.base import Estimate, Estimator, Flag, register, validate_inputs
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
+from estimator.lm import CONVERGED, MAX_ITER, LMSettings, levenberg_marquardt
 
 __all__ = ["GaussianFit", "gaussian_profile"]
 
@@ -211,43 +212,13 @@ class GaussianFit(Estimator):
             q = q[:, [0, 1, 2, 4, 5]]
         i_ls = [2] if circ else [2, 3]
         ls_lim = (np.log(self.min_sigma_px), np.log(max(h, w)))
-        lam = np.full(n, 1e-3)
-        cost = self._cost(data, self._expand(q))
-        active = np.ones(n, dtype=bool)
-        converged = np.zeros(n, dtype=bool)
-        for _ in range(self.max_iter):
-            idx = np.flatnonzero(active)
-            if idx.size == 0:
-                break
-            d, qa = data[idx], q[idx]
-            jtj, jtr, _ = self._normal_equations(d, self._expand(qa))
-            # Marquardt damping lambda diag(J^T J), solved in Jacobi-scaled form: invariant to the units
-            # of each parameter (flux, background, pixels) and better conditioned.
-            diag = np.diagonal(jtj, axis1=1, axis2=2)
-            col = np.sqrt(np.where(diag > 0, diag, 1.0))
-            lhs = jtj / (col[:, :, None] * col[:, None, :]) + lam[idx, None, None] * np.eye(jtj.shape[1])
-            rhs = jtr / col
-            finite = np.isfinite(lhs).all(axis=(1, 2)) & np.isfinite(rhs).all(axis=1)
-            lhs[~finite] = np.eye(jtj.shape[1])
-            rhs[~finite] = 0.0
-            step = np.linalg.solve(lhs, rhs[:, :, None])[:, :, 0] / col
-            move = np.hypot(step[:, 0], step[:, 1])
-            scale = np.minimum(1.0, self.max_step_px / np.maximum(move, 1e-300))
-            scale = np.minimum(scale, 0.5 / np.maximum(np.abs(step[:, i_ls]).max(axis=1), 1e-300))
-            step *= scale[:, None]
-            trial = qa + step
-            trial[:, i_ls] = np.clip(trial[:, i_ls], *ls_lim)
-            trial_cost = self._cost(d, self._expand(trial))
-            accept = finite & np.isfinite(trial_cost) & (trial_cost <= cost[idx])
-            q[idx[accept]] = trial[accept]
-            cost[idx[accept]] = trial_cost[accept]
-            # A lightly damped step shorter than tol_px means the minimum is that close, accepted or not
-            # (at the minimum the cost change is rounding noise); heavy damping alone also shortens steps.
-            small = finite & (move * scale < self.tol_px) & (lam[idx] <= 1.0)
-            lam[idx] = np.where(accept, lam[idx] * 0.3, lam[idx] * 10.0)
-            done = small | (lam[idx] > 1e12) | ~finite
-            converged[idx[done & finite]] = True
-            active[idx[done]] = False
+        problem = _GaussianProblem(self, data, i_ls, ls_lim)
+        # A lightly damped (lambda <= 1) step shorter than tol_px means the minimum is that close, accepted
+        # or not (at the minimum the cost change is rounding noise); heavy damping alone also shortens steps.
+        settings = LMSettings(max_iter=self.max_iter, step_tol=self.tol_px, step_tol_max_lambda=1.0, lam_max=1e12)
+        result = levenberg_marquardt(problem, q, self._cost(data, self._expand(q)), settings)
+        q = result.theta
+        converged, active = result.status == CONVERGED, result.status == MAX_ITER
 
         p = self._expand(q)
         xy = p[:, :2].copy()
@@ -269,3 +240,27 @@ class GaussianFit(Estimator):
         p[~good] = np.nan
         p[~good, :2] = xy[~good]
         return xy, sigma, flags, p
+
+
+class _GaussianProblem:
+    """The least-squares problems of :meth:`GaussianFit._fit` for :func:`estimator.lm.levenberg_marquardt`:
+    each step scaled so the centre moves at most ``max_step_px`` and ``log s`` at most 0.5, ``log s``
+    clipped to its limits; the move that decides convergence is the centre's."""
+
+    def __init__(self, fit: GaussianFit, data: np.ndarray, i_ls: list[int], ls_lim: tuple[float, float]) -> None:
+        self.fit, self.data, self.i_ls, self.ls_lim = fit, data, i_ls, ls_lim
+
+    def normal(self, idx: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        jtj, jtr, _ = self.fit._normal_equations(self.data[idx], self.fit._expand(q))
+        return jtj, jtr
+
+    def propose(self, idx: np.ndarray, q: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        move = np.hypot(step[:, 0], step[:, 1])
+        scale = np.minimum(1.0, self.fit.max_step_px / np.maximum(move, 1e-300))
+        scale = np.minimum(scale, 0.5 / np.maximum(np.abs(step[:, self.i_ls]).max(axis=1), 1e-300))
+        trial = q + step * scale[:, None]
+        trial[:, self.i_ls] = np.clip(trial[:, self.i_ls], *self.ls_lim)
+        return trial, move * scale
+
+    def cost(self, idx: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, None]:
+        return self.fit._cost(self.data[idx], self.fit._expand(q)), None
