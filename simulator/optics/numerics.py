@@ -7,10 +7,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["Numerics", "SUBPIXEL_RULES", "DTYPES"]
+__all__ = ["Numerics", "SUBPIXEL_RULES", "DTYPES", "PUPIL_LADDER"]
 
 SUBPIXEL_RULES = ("gauss-legendre", "midpoint")
 DTYPES = ("float32", "float64")
+#: Pupil grids tried by ``Numerics(pupil_samples="auto")``, smallest first (the data set's 96 among them).
+PUPIL_LADDER = (64, 96, 128, 192, 256)
 
 
 def _check_int(name: str, value, lo: int, hi: int) -> None:
@@ -29,9 +31,14 @@ class Numerics:
 
     Parameters
     ----------
-    pupil_samples : int
+    pupil_samples : int or "auto"
         N, samples across the pupil grid per axis (8 to 1024). Without a stop the grid spans the
-        Gaussian out to ``tail_amplitude``; with a stop it spans the unit disc.
+        Gaussian out to ``tail_amplitude``; with a stop it spans the unit disc. ``"auto"``: the spot model
+        takes the smallest grid of :data:`PUPIL_LADDER` that passes its alias checks (the window's
+        field of view at construction, then each call's aberrations at ``alias_tolerance``), moving up
+        the ladder when a call needs it and keeping that grid (``SpotModel.pupil_samples`` says which);
+        a spot no grid of the ladder can sample raises ``SamplingError``. The default stays 96, the
+        data set's (its frames depend on it).
     subpixel : int
         q, sample nodes per pixel and axis for the pixel integral (1 to 16).
     subpixel_rule : {"gauss-legendre", "midpoint"}
@@ -61,7 +68,8 @@ class Numerics:
     batch_size: int = 1024
 
     def __post_init__(self) -> None:
-        _check_int("pupil_samples", self.pupil_samples, 8, 1024)
+        if self.pupil_samples != "auto":
+            _check_int("pupil_samples", self.pupil_samples, 8, 1024)
         _check_int("subpixel", self.subpixel, 1, 16)
         _check_int("batch_size", self.batch_size, 1, 1 << 20)
         if self.subpixel_rule not in SUBPIXEL_RULES:

@@ -17,12 +17,13 @@ inputs and the intensity is Dr.Jit, hence differentiable (forward mode is used f
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from ..backend import drjit_llvm
-from .numerics import Numerics
+from .numerics import PUPIL_LADDER, Numerics
 from .pupil import AliasCheck, make_pupil_grid, seidel_coefficients, subpixel_nodes
 
 __all__ = ["SpotModel", "SamplingError"]
@@ -86,40 +87,83 @@ class SpotModel:
         self.w0_over_r = a
         self.window = int(window)
         self.stop = bool(stop)
-        self.numerics = numerics if numerics is not None else Numerics()
-        nm = self.numerics
-        self.grid = make_pupil_grid(nm.pupil_samples, a, self.stop, nm.tail_amplitude)
-        self.alias_period_px = 2.0 * p / self.grid.step
-        if self.window + 4.0 * p > self.alias_period_px:
-            raise SamplingError(
-                f"window of {self.window} px exceeds the alias-free field of view: the pupil sampling "
-                f"(N={nm.pupil_samples}, extent {self.grid.extent:.3f} R) repeats the image every "
-                f"{self.alias_period_px:.1f} px and needs window + 4p <= that; raise pupil_samples to at "
-                f"least {math.ceil(nm.pupil_samples * (self.window + 4 * p) / self.alias_period_px)}"
-            )
-        nodes, weights = subpixel_nodes(nm.subpixel, nm.subpixel_rule)
-        self._sample_x = (np.arange(self.window)[:, None] + nodes[None, :]).ravel()
-        bins = np.zeros((self.window, self.window * nm.subpixel))
-        for j in range(self.window):
-            bins[j, j * nm.subpixel:(j + 1) * nm.subpixel] = weights
+        requested = numerics if numerics is not None else Numerics()
+        #: The numerics asked for (``pupil_samples`` may be ``"auto"``); ``numerics`` are those in use.
+        self.requested_numerics = requested
+        #: Whether the model picks its pupil grid from :data:`PUPIL_LADDER` (``pupil_samples="auto"``).
+        self.auto_sampling = requested.pupil_samples == "auto"
         self._dr_module = drjit_llvm()
         import drjit as dr
 
         self._dr = dr
-        self._T = self._dr_module.TensorXf if nm.dtype == "float32" else self._dr_module.TensorXf64
+        self._T = self._dr_module.TensorXf if requested.dtype == "float32" else self._dr_module.TensorXf64
+        self._k = math.pi / p
+        self._states: dict[int, dict] = {}
+        if not self.auto_sampling:
+            self._activate(requested.pupil_samples)
+            return
+        for n in PUPIL_LADDER:
+            try:
+                self._activate(n)
+                return
+            except SamplingError as err:
+                last = err
+        raise SamplingError(f"pupil_samples='auto': no grid of the ladder {PUPIL_LADDER} covers the window "
+                            f"(largest tried N={PUPIL_LADDER[-1]}): {last}")
+
+    @property
+    def pupil_samples(self) -> int:
+        """The pupil grid in use (with ``pupil_samples="auto"`` the one chosen so far)."""
+        return self.numerics.pupil_samples
+
+    def __repr__(self) -> str:
+        n = f"'auto' -> {self.pupil_samples}" if self.auto_sampling else str(self.pupil_samples)
+        return (f"SpotModel(pixels_per_lambda_f_over_d={self.p:g}, w0_over_r={self.w0_over_r:g}, "
+                f"window={self.window}, stop={self.stop}, pupil_samples={n}, subpixel={self.numerics.subpixel}, "
+                f"dtype={self.numerics.dtype!r})")
+
+    def _activate(self, n: int) -> None:
+        """Use the ``n``-sample pupil grid: build its state once (grid, Dr.Jit tensors, alias check; the
+        kernels of each size compile once), raise :class:`SamplingError` if it cannot hold the window."""
+        self.__dict__.update(self._state(n))
+
+    def _state(self, n: int) -> dict:
+        if n not in self._states:
+            nm = self.requested_numerics
+            self._states[n] = self._build(nm if nm.pupil_samples == n else dataclasses.replace(nm, pupil_samples=n))
+        return self._states[n]
+
+    def _build(self, nm: Numerics) -> dict:
+        p, a = self.p, self.w0_over_r
+        grid = make_pupil_grid(nm.pupil_samples, a, self.stop, nm.tail_amplitude)
+        alias_period_px = 2.0 * p / grid.step
+        if self.window + 4.0 * p > alias_period_px:
+            raise SamplingError(
+                f"window of {self.window} px exceeds the alias-free field of view: the pupil sampling "
+                f"(N={nm.pupil_samples}, extent {grid.extent:.3f} R) repeats the image every "
+                f"{alias_period_px:.1f} px and needs window + 4p <= that; raise pupil_samples to at "
+                f"least {math.ceil(nm.pupil_samples * (self.window + 4 * p) / alias_period_px)}"
+            )
+        nodes, weights = subpixel_nodes(nm.subpixel, nm.subpixel_rule)
+        sample_x = (np.arange(self.window)[:, None] + nodes[None, :]).ravel()
+        bins = np.zeros((self.window, self.window * nm.subpixel))
+        for j in range(self.window):
+            bins[j, j * nm.subpixel:(j + 1) * nm.subpixel] = weights
+        T = self._T
         np_dtype = np.float32 if nm.dtype == "float32" else np.float64
         n = nm.pupil_samples
         # Fresh contiguous copies: Dr.Jit then owns aligned memory and the kernels are cached.
-        self._basis = self._T(np.ascontiguousarray(self.grid.basis.reshape(8, n * n), dtype=np_dtype))
-        self._amp = self._T(np.ascontiguousarray(self.grid.amplitude.reshape(1, n * n), dtype=np_dtype))
-        self._coords = self._T(np.ascontiguousarray(self.grid.coords[None, None, :], dtype=np_dtype))
-        self._samples = self._T(np.ascontiguousarray(self._sample_x[None, :], dtype=np_dtype))
-        self._bins = self._T(np.ascontiguousarray(bins, dtype=np_dtype))
-        self._alias_check = AliasCheck(self.grid, tensor=self._T)
-        energy = self.grid.energy
-        # Image normalisation |U|^2 / ((2p)^2 int |E|^2) with U's Riemann weight step^2 folded in.
-        self._norm = self.grid.step ** 4 / ((2.0 * p) ** 2 * energy)
-        self._k = math.pi / p
+        return {
+            "numerics": nm, "grid": grid, "alias_period_px": alias_period_px, "_sample_x": sample_x,
+            "_basis": T(np.ascontiguousarray(grid.basis.reshape(8, n * n), dtype=np_dtype)),
+            "_amp": T(np.ascontiguousarray(grid.amplitude.reshape(1, n * n), dtype=np_dtype)),
+            "_coords": T(np.ascontiguousarray(grid.coords[None, None, :], dtype=np_dtype)),
+            "_samples": T(np.ascontiguousarray(sample_x[None, :], dtype=np_dtype)),
+            "_bins": T(np.ascontiguousarray(bins, dtype=np_dtype)),
+            "_alias_check": AliasCheck(grid, tensor=T),
+            # Image normalisation |U|^2 / ((2p)^2 int |E|^2) with U's Riemann weight step^2 folded in.
+            "_norm": grid.step ** 4 / ((2.0 * p) ** 2 * grid.energy),
+        }
 
     # ------------------------------------------------------------------------------------------
     @classmethod
@@ -158,7 +202,7 @@ class SpotModel:
     def check_sampling(self, seidel, centres, azimuth_rad=None) -> np.ndarray:
         """Return each spot's aliasing energy fraction (B,); raise :class:`SamplingError` above tolerance."""
         coeffs, centres = self._prepare(seidel, centres, azimuth_rad)
-        return self._check_sampling(coeffs, centres)
+        return self._check_sampling(coeffs, centres, seidel)
 
     def _intensity(self, coeffs_t, cx_t, cy_t):
         """Dr.Jit core: basis weights (B, 8), centres (B,), (B,) -> samples intensity (B, Wq, Wq)."""
@@ -200,21 +244,40 @@ class SpotModel:
         out = np.empty((coeffs.shape[0], self.window, self.window))
         if coeffs.shape[0] == 0:
             return out
-        self._check_sampling(coeffs, centres)
+        self._check_sampling(coeffs, centres, seidel)
         for sl in self._chunks(coeffs.shape[0]):
             pix = self._bin(self._intensity(self._to_dr(coeffs[sl]), self._to_dr(centres[sl, 0]),
                                             self._to_dr(centres[sl, 1])))
             out[sl] = np.asarray(pix, dtype=np.float64)
         return out
 
-    def _check_sampling(self, coeffs: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    def _check_sampling(self, coeffs: np.ndarray, centres: np.ndarray, seidel=None) -> np.ndarray:
         if coeffs.shape[0] == 0:
             return np.empty(0)
         frac = self._alias_check(coeffs, centres, self.window, self.p)
         worst = int(np.argmax(frac)) if frac.size else 0
         if frac.size and frac[worst] > self.numerics.alias_tolerance:
+            if self.auto_sampling:
+                return self._escalate(coeffs, centres, seidel, frac)
             raise SamplingError(self._sampling_message(worst, frac[worst], coeffs[worst], centres[worst]))
         return frac
+
+    def _escalate(self, coeffs: np.ndarray, centres: np.ndarray, seidel, frac: np.ndarray) -> np.ndarray:
+        """``pupil_samples="auto"``: move to the smallest larger grid of the ladder that samples every spot
+        of the call and keep it; none: :class:`SamplingError` naming the prior and the largest grid."""
+        n = self.pupil_samples
+        for n in (m for m in PUPIL_LADDER if m > self.pupil_samples):
+            frac = self._state(n)["_alias_check"](coeffs, centres, self.window, self.p)
+            if frac.max() <= self.numerics.alias_tolerance:
+                self._activate(n)
+                return frac
+        worst = int(np.argmax(frac))
+        prior = "" if seidel is None else f"Seidel {np.array2string(np.asarray(seidel)[worst], precision=4)} rad, "
+        raise SamplingError(
+            f"pupil_samples='auto': no grid of the ladder {PUPIL_LADDER} can represent spot {worst} ({prior}"
+            f"centre ({centres[worst, 0]:.6g}, {centres[worst, 1]:.6g}) px): at the largest tried, N={n}, "
+            f"{frac[worst]:.2e} of its pupil energy would alias into the {self.window} px window (tolerance "
+            f"{self.numerics.alias_tolerance:.1e}); reduce the aberrations or give an explicit larger pupil_samples")
 
     def _sampling_message(self, k: int, fraction: float, coeffs: np.ndarray, centre: np.ndarray) -> str:
         """Why spot ``k`` aliases, naming what to change: its centre far outside the window, or the phase."""
@@ -245,7 +308,7 @@ class SpotModel:
         coeffs, centres = self._prepare(seidel_a, centres, azimuth_rad)
         if coeffs.shape[0] == 0:
             return np.empty((0, len(wrt), self.window, self.window))
-        self._check_sampling(coeffs, centres)
+        self._check_sampling(coeffs, centres, seidel_a)
         azimuth = np.zeros(seidel_a.shape[0]) if azimuth_rad is None else np.broadcast_to(
             np.asarray(azimuth_rad, dtype=np.float64), (seidel_a.shape[0],))
         dr = self._dr

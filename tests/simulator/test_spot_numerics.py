@@ -334,3 +334,68 @@ def test_empty_batch_returns_empty_arrays():
     model = SpotModel(1.5, 0.4)
     assert model(np.zeros((0, 5)), np.zeros((0, 2))).shape == (0, 32, 32)
     assert model.jacobian(np.zeros((0, 5)), np.zeros((0, 2))).shape == (0, 2, 32, 32)
+
+
+# ---------------------------------------------------------------------------------------------
+# Automatic pupil sampling (Numerics(pupil_samples="auto"))
+# ---------------------------------------------------------------------------------------------
+CORNER = np.full((1, 5), 4 * math.pi)  # a prior at the corner of the paper's range
+AUTO = Numerics(pupil_samples="auto")
+
+
+def test_explicit_pupil_samples_behave_as_before():
+    # p = 2, w0/R = 0.5 at the default N = 96: the corner prior aliases 1.4e-4 of its energy and raises.
+    model = SpotModel(2.0, 0.5)
+    assert model.pupil_samples == 96 and not model.auto_sampling and model.numerics is model.requested_numerics
+    with pytest.raises(SamplingError, match=r"N=96 .*raise pupil_samples"):
+        model(CORNER, [[15.5, 15.5]])
+
+
+def test_auto_picks_the_smallest_ladder_grid_that_samples_the_prior():
+    # The window alone needs 40 px of alias-free field: N = 64 gives 68.9 px. The corner prior aliases
+    # 5.8e-3, 1.4e-4 and 6.1e-6 of its energy at N = 64, 96, 128 and 1.7e-8 at 192 (tolerance 1e-6), so
+    # the model moves to 192, says so, and renders exactly what an explicit N = 192 renders.
+    from simulator.optics.numerics import PUPIL_LADDER
+
+    assert PUPIL_LADDER == (64, 96, 128, 192, 256)
+    model = SpotModel(2.0, 0.5, numerics=AUTO)
+    assert model.auto_sampling and model.pupil_samples == 64 and "pupil_samples='auto' -> 64" in repr(model)
+    mild = model(np.zeros((1, 5)), [[15.5, 15.5]])
+    np.testing.assert_array_equal(mild, SpotModel(2.0, 0.5, numerics=Numerics(pupil_samples=64))(
+        np.zeros((1, 5)), [[15.5, 15.5]]))
+    image = model(CORNER, [[15.2, 16.1]])
+    assert model.pupil_samples == 192 and model.numerics.pupil_samples == 192
+    assert "pupil_samples='auto' -> 192" in repr(model)
+    explicit = SpotModel(2.0, 0.5, numerics=Numerics(pupil_samples=192))
+    np.testing.assert_array_equal(image, explicit(CORNER, [[15.2, 16.1]]))
+    # The choice is kept: a mild spot afterwards renders on the same grid.
+    np.testing.assert_array_equal(model(np.zeros((1, 5)), [[15.5, 15.5]]),
+                                  explicit(np.zeros((1, 5)), [[15.5, 15.5]]))
+
+
+def test_auto_builds_and_compiles_each_size_once():
+    from simulator.backend import drjit_llvm
+
+    drjit_llvm()
+    import drjit as dr
+
+    model = SpotModel(2.0, 0.5, numerics=AUTO)
+    model.check_sampling(CORNER, [[15.5, 15.5]])
+    assert sorted(model._states) == [64, 96, 128, 192]
+    state = model._states[192]
+    model(CORNER, [[15.5, 15.5]])
+    model.jacobian(CORNER, [[15.5, 15.5]])
+    assert _compiled_kernels(dr, lambda: model(CORNER * 0.9, [[14.5, 15.0]])) == 0
+    assert _compiled_kernels(dr, lambda: model.jacobian(CORNER * 0.9, [[14.5, 15.0]])) == 0
+    assert model._states[192] is state
+
+
+def test_auto_raises_naming_the_prior_and_the_largest_grid():
+    # |S_i| = 80 rad: 4.8e-4 of the energy aliases even at N = 256.
+    model = SpotModel(1.5, 0.4, numerics=AUTO)
+    prior = np.full((2, 5), 80.0)
+    prior[0] = 0.0
+    with pytest.raises(SamplingError, match=r"no grid of the ladder.*spot 1 \(Seidel \[80\. +80\..*N=256"):
+        model(prior, [[15.5, 15.5]] * 2)
+    with pytest.raises(ValueError, match="pupil_samples"):
+        Numerics(pupil_samples="automatic")
