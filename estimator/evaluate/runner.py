@@ -208,8 +208,9 @@ def _bound(data: dict[str, np.ndarray], model: Any, chunk: int = 1000) -> np.nda
     out = np.empty((n, 2))
     for lo in range(0, n, chunk):
         sl = slice(lo, lo + chunk)
+        azimuth = None if data.get("azimuth_rad") is None else data["azimuth_rad"][sl]
         b = crlb(data["seidel"][sl], data["truth_xy"][sl], data["signal_e"][sl], data["background_e"][sl],
-                 data["read_noise_e"][sl], model=model)
+                 data["read_noise_e"][sl], model=model, azimuth_rad=azimuth)
         out[sl] = np.stack([b.sigma_x, b.sigma_y], axis=1)
     return out
 
