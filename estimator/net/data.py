@@ -133,13 +133,16 @@ def fit_normalisation(train: SpotTensors, seidel_scale_rad: float = 4.0 * math.p
 
 
 def dataset_config(data_dir: str | Path) -> dict:
-    """The ``config`` of the data set's ``manifest.json`` (the generator's settings)."""
+    """The generator settings of a data set: the manifest's ``config`` (``doublespot dataset``), or for a
+    set cut from campaign frames (``doublespot dataset-from-campaign``) its ``optics`` (no ``config``;
+    its priors are window-frame, so no ``random_azimuth``)."""
     import json
 
     path = Path(data_dir) / "manifest.json"
     if not path.is_file():
         raise ValueError(f"data_dir = {str(data_dir)!r}: no manifest.json (not a data set folder)")
-    return json.loads(path.read_text())["config"]
+    manifest = json.loads(path.read_text())
+    return dict(manifest.get("config") or manifest.get("optics") or {})
 
 
 def load_robust_split(data_dir: str | Path, split: str, limit: int | None = None) -> SpotTensors:
@@ -147,14 +150,17 @@ def load_robust_split(data_dir: str | Path, split: str, limit: int | None = None
     windows, ``seidel`` the ``(n, 8)`` condition, ``bias_px`` the target offset ``truth + tilt - start``.
 
     Positions and the target are formed in float64 and stored as float32 (a target of a few px keeps
-    ~1e-6 px). The azimuth is the shards' ``azimuth_rad`` where the set was drawn at random azimuths,
-    else 0.
+    ~1e-6 px). The azimuth is the shards' ``azimuth_rad`` where the generator drew random azimuths (its
+    ``config.random_azimuth``, priors in the field frame), else 0: a set cut from campaign frames holds
+    window-frame priors already (``doublespot dataset-from-campaign``), which must not be rotated again.
     """
     from estimator.net.inputs import prepare
 
     if limit is not None and limit < 1:
         raise ValueError(f"limit = {limit}: must be >= 1 or None")
-    p = float(dataset_config(data_dir).get("pixels_per_lambda_f_over_d", 1.5))
+    config = dataset_config(data_dir)
+    p = float(config.get("pixels_per_lambda_f_over_d", 1.5))
+    rotated = bool(config.get("random_azimuth", False))
     parts: dict[str, list[np.ndarray]] = {"windows": [], "seidel": [], "bias_px": [], "index": []}
     n = 0
     for path in shard_paths(data_dir, split):
@@ -166,7 +172,7 @@ def load_robust_split(data_dir: str | Path, split: str, limit: int | None = None
             windows = shard["windows"][:take].astype(np.float64)
             seidel = shard["seidel"][:take].astype(np.float64)
             truth = shard["truth_xy"][:take].astype(np.float64)
-            azimuth = shard["azimuth_rad"][:take] if "azimuth_rad" in shard.files else np.zeros(take)
+            azimuth = shard["azimuth_rad"][:take] if rotated else np.zeros(take)
             index = shard["index"][:take]
         prepared = prepare(windows, seidel, azimuth, p)
         parts["windows"].append(prepared.windows)
