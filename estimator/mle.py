@@ -37,7 +37,9 @@ Algorithm (all spots at once, one Python loop over iterations only):
 
 Cost: each iteration evaluates the model once at the trial point and its ``(x, y)`` Jacobian once at
 every accepted point, for the still-active spots only; both are float64 numpy arrays whatever the model's
-Dr.Jit precision.
+Dr.Jit precision. The iteration itself is :func:`estimator.lm.levenberg_marquardt` (shared with
+``gfit``); ``forward="shift"`` evaluates the model through :class:`estimator.forward.ShiftForward` (the
+prior's pupil field kept, only the shift re-evaluated).
 """
 from __future__ import annotations
 
@@ -49,8 +51,14 @@ import numpy as np
 
 from estimator.base import Estimate, Estimator, Flag, register, validate_azimuth, validate_inputs, window_centre
 from estimator.bound import covariance_from_fisher
+from estimator.forward import FullForward, ShiftForward
+from estimator.lm import ABANDONED, MAX_ITER, LMSettings, levenberg_marquardt
 
-__all__ = ["MaximumLikelihood", "MLEFit", "border_background", "without_signal"]
+__all__ = ["MaximumLikelihood", "MLEFit", "border_background", "without_signal", "FORWARD_MODELS"]
+
+#: The fit-time forward models (``MaximumLikelihood.forward``): the spot model itself, or the pupil field
+#: of each spot's prior kept and only the shift re-evaluated (:class:`estimator.forward.ShiftForward`).
+FORWARD_MODELS = ("full", "shift")
 
 
 def without_signal(data: np.ndarray) -> np.ndarray:
@@ -180,6 +188,12 @@ class MaximumLikelihood(Estimator):
         deviations of its noise distribution) exceeds this. Noise alone stays below 5; a fit stuck on a
         wrong local maximum (a strongly aberrated spot mostly outside the window matched by one inside,
         seen at 8 to 600), a saturated spot or a model that is not the data's lies above. ``inf`` disables it.
+    forward : {"full", "shift"}
+        The fit-time forward model. ``"full"``: the spot model at every evaluation. ``"shift"``: each
+        spot's pupil field at its prior computed once per fit and only the shift re-evaluated, as two
+        batched matrix products with one kernel shared by all spots (:class:`estimator.forward.ShiftForward`;
+        the same pixels to ~1e-6 of the peak). Its trial positions skip the model's per-call aliasing
+        check (the priors are still checked at the window centre).
     """
 
     pixels_per_lambda_f_over_d: float = 1.5
@@ -198,8 +212,11 @@ class MaximumLikelihood(Estimator):
     alias_tolerance: float = 1e-4
     min_energy_fraction: float = 0.5
     max_misfit_sigma: float = 8.0
+    forward: str = "full"
 
     def __post_init__(self) -> None:
+        if self.forward not in FORWARD_MODELS:
+            raise ValueError(f"forward: {self.forward!r} must be one of {FORWARD_MODELS}")
         for name, lo, low_open in (("read_noise_e", 0.0, False), ("gain_e_per_adu", 0.0, True),
                                    ("xtol_px", 0.0, True), ("ltol", 0.0, True), ("max_step_px", 0.0, True),
                                    ("margin_px", 0.0, False), ("min_flux_sigma", 0.0, False),
@@ -289,77 +306,33 @@ class MaximumLikelihood(Estimator):
             return self._fit_around_empty(windows, seidel, phi, empty)
         s2 = self.read_noise_e ** 2
         counts = np.maximum(data + s2, 0.0)
-        theta0, intensity, loglik = self._start(data, counts, seidel, phi)
-        theta = theta0.copy()
+        forward = self._forward(seidel, phi)
+        theta0, intensity, loglik = self._start(data, counts, forward)
         flags = np.zeros(b, dtype=np.uint8)
-        iterations = np.zeros(b, dtype=np.int64)
-        lam = np.full(b, 1e-3)
-        grad_xy = np.zeros((b, 2, h, w))
-        active = np.arange(b)
-        need_jac = np.ones(b, dtype=bool)
+        problem = _LikelihoodProblem(self, forward, counts, intensity, s2)
         lo = np.array([-0.5 - self.margin_px, -0.5 - self.margin_px])
         hi = np.array([w - 0.5 + self.margin_px, h - 0.5 + self.margin_px])
-        for _ in range(self.max_iter):
-            if active.size == 0:
-                break
-            jac_idx = active[need_jac[active]]
-            if jac_idx.size:
-                grad_xy[jac_idx] = self._model.jacobian(seidel[jac_idx], theta[jac_idx, :2], phi[jac_idx],
-                                                        wrt=("x", "y"))
-                need_jac[jac_idx] = False
-            a = active
-            deriv = self._derivatives(theta[a], intensity[a], grad_xy[a])
-            v = self._variance(theta[a], intensity[a], s2)
-            resid = (counts[a] / v - 1.0).reshape(a.size, -1)
-            flat = deriv.reshape(a.size, 4, -1)
-            grad = np.einsum("bik,bk->bi", flat, resid)
-            fisher = np.einsum("bik,bjk->bij", flat / v.reshape(a.size, 1, -1), flat)
-            step = self._lm_step(fisher, grad, lam[a])
-            # Predicted ascent below ltol: the current point is the maximum to the accuracy asked for.
-            flat_top = np.einsum("bi,bi->b", grad, step) < self.ltol
-            if flat_top.any():
-                active = a[~flat_top]
-                a, step, grad = a[~flat_top], step[~flat_top], grad[~flat_top]
-                if a.size == 0:
-                    continue
-            trial = self._bounded(theta[a], step, s2)
-            iterations[a] += 1
-            finite = np.all(np.isfinite(trial), axis=1)
-            inside = finite & np.all((trial[:, :2] >= lo) & (trial[:, :2] <= hi), axis=1)
-            bad = ~inside
-            if bad.any():
-                flags[a[bad]] |= np.uint8(Flag.FALLBACK)
-            ok = a[inside]
-            trial = trial[inside]
-            if ok.size == 0:
-                active = ok
-                continue
-            i_trial = self._model(seidel[ok], trial[:, :2], phi[ok])
-            l_trial = self._loglik(trial, i_trial, counts[ok], s2)
-            accept = np.isfinite(l_trial) & (l_trial >= loglik[ok])
-            acc = ok[accept]
-            moved = np.abs(trial[accept, :2] - theta[acc, :2]).max(axis=1)
-            theta[acc] = trial[accept]
-            intensity[acc] = i_trial[accept]
-            loglik[acc] = l_trial[accept]
-            need_jac[acc] = True
-            lam[acc] = np.maximum(lam[acc] * 0.3, 1e-7)
-            lam[ok[~accept]] *= 10.0
-            done = np.zeros(b, dtype=bool)
-            done[acc[moved < self.xtol_px]] = True
-            done[ok[lam[ok] > 1e10]] = True
-            active = ok[~done[ok]]
-        flags[active] |= np.uint8(Flag.NOT_CONVERGED)
+
+        def valid(idx: np.ndarray, trial: np.ndarray) -> np.ndarray:
+            return np.all(np.isfinite(trial), axis=1) & np.all((trial[:, :2] >= lo) & (trial[:, :2] <= hi), axis=1)
+
+        settings = LMSettings(max_iter=self.max_iter, step_tol=self.xtol_px, step_tol_on_accept=True,
+                              gain_tol=self.ltol, lam_min=1e-7, lam_max=1e10)
+        result = levenberg_marquardt(problem, theta0, -loglik, settings, valid=valid)
+        theta, loglik, iterations = result.theta, -result.cost, result.iterations
+        intensity, grad_xy, need_jac = problem.intensity, problem.grad_xy, problem.need_jac
+        flags[result.status == ABANDONED] |= np.uint8(Flag.FALLBACK)
+        flags[result.status == MAX_ITER] |= np.uint8(Flag.NOT_CONVERGED)
         failed = (flags & np.uint8(Flag.FALLBACK)) != 0
         theta[failed] = theta0[failed]
         # The bound at the solution: one more Jacobian where the last accepted point has none.
         stale = np.flatnonzero(need_jac & ~failed)
         if stale.size:
-            grad_xy[stale] = self._model.jacobian(seidel[stale], theta[stale, :2], phi[stale], wrt=("x", "y"))
+            grad_xy[stale] = forward.jacobian(stale, theta[stale, :2])
         if failed.any():
             f = np.flatnonzero(failed)
-            intensity[f] = self._model(seidel[f], theta[f, :2], phi[f])
-            grad_xy[f] = self._model.jacobian(seidel[f], theta[f, :2], phi[f], wrt=("x", "y"))
+            intensity[f] = forward.value(f, theta[f, :2])
+            grad_xy[f] = forward.jacobian(f, theta[f, :2])
             loglik[f] = self._loglik(theta[f], intensity[f], counts[f], s2)
         deriv = self._derivatives(theta, intensity, grad_xy).reshape(b, 4, -1)
         v = self._variance(theta, intensity, s2).reshape(b, 1, -1)
@@ -413,10 +386,17 @@ class MaximumLikelihood(Estimator):
             raise ValueError(f"priors: the spot model cannot represent these Seidel vectors: {err}") from err
 
     # ------------------------------------------------------------------------------------------
-    def _start(self, data: np.ndarray, counts: np.ndarray, seidel: np.ndarray, azimuth_rad: np.ndarray):
+    def _forward(self, seidel: np.ndarray, azimuth_rad: np.ndarray) -> Any:
+        """The fit-time forward model of ``B`` spots at their fixed priors (``forward``)."""
+        if self.forward == "shift":
+            return ShiftForward(self._model, seidel, azimuth_rad)
+        return FullForward(self._model, seidel, azimuth_rad)
+
+    def _start(self, data: np.ndarray, counts: np.ndarray, forward: Any):
         b, h, w = data.shape
+        everyone = np.arange(b)
         centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
-        template = self._model(seidel, np.broadcast_to(centre, (b, 2)), azimuth_rad)
+        template = forward.value(everyone, np.broadcast_to(centre, (b, 2)))
         energy = template.sum(axis=(1, 2))
         bkg = border_background(data)
         excess = data - bkg[:, None, None]
@@ -430,8 +410,7 @@ class MaximumLikelihood(Estimator):
         flux = flux / np.maximum(energy, 1e-3)
         bkg = np.maximum(bkg, self._background_floor(self.read_noise_e ** 2))
         theta = np.concatenate([candidates, np.tile(np.stack([flux, bkg], axis=1), (2, 1))], axis=1)
-        intensity = self._model(np.concatenate([seidel, seidel]), candidates,
-                                np.concatenate([azimuth_rad, azimuth_rad]))
+        intensity = forward.value(np.concatenate([everyone, everyone]), candidates)
         loglik = self._loglik(theta, intensity, np.concatenate([counts, counts]), self.read_noise_e ** 2)
         second = loglik[b:] > loglik[:b]
         pick = np.where(second, np.arange(b, 2 * b), np.arange(b))
@@ -452,19 +431,6 @@ class MaximumLikelihood(Estimator):
         v = self._variance(theta, intensity, s2)
         return (counts * np.log(v) - v).sum(axis=(1, 2))
 
-    @staticmethod
-    def _lm_step(fisher: np.ndarray, grad: np.ndarray, lam: np.ndarray) -> np.ndarray:
-        diag = np.einsum("bii->bi", fisher)
-        scale = 1.0 / np.sqrt(np.maximum(diag, 1e-300))
-        g = fisher * scale[:, :, None] * scale[:, None, :]
-        g = g + lam[:, None, None] * np.eye(4)[None]
-        rhs = grad * scale
-        try:
-            sol = np.linalg.solve(g, rhs[:, :, None])[:, :, 0]
-        except np.linalg.LinAlgError:
-            sol = np.stack([np.linalg.lstsq(gi, ri, rcond=None)[0] for gi, ri in zip(g, rhs)])
-        return sol * scale
-
     def _bounded(self, theta: np.ndarray, step: np.ndarray, s2: float) -> np.ndarray:
         pos = np.abs(step[:, :2]).max(axis=1)
         factor = np.where(pos > self.max_step_px, self.max_step_px / np.maximum(pos, 1e-300), 1.0)
@@ -478,3 +444,43 @@ class MaximumLikelihood(Estimator):
     def _background_floor(s2: float) -> float:
         """Lowest background allowed: ``-sigma_r^2 / 2`` (0 without read noise), e- per pixel."""
         return -0.5 * s2
+
+
+class _LikelihoodProblem:
+    """The fit's problems for :func:`estimator.lm.levenberg_marquardt`: cost ``-L``, Fisher-scoring normal
+    equations, the ``(x, y)`` Jacobian evaluated once per accepted point (``need_jac``)."""
+
+    def __init__(self, fit: MaximumLikelihood, forward: Any, counts: np.ndarray, intensity: np.ndarray,
+                 s2: float) -> None:
+        b, h, w = counts.shape
+        self.fit, self.forward, self.counts, self.s2 = fit, forward, counts, s2
+        self.intensity = intensity
+        self.grad_xy = np.zeros((b, 2, h, w))
+        self.need_jac = np.ones(b, dtype=bool)
+
+    def normal(self, a: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        stale = self.need_jac[a]
+        jac_idx = a[stale]
+        if jac_idx.size:
+            self.grad_xy[jac_idx] = self.forward.jacobian(jac_idx, theta[stale, :2])
+            self.need_jac[jac_idx] = False
+        fit = self.fit
+        deriv = fit._derivatives(theta, self.intensity[a], self.grad_xy[a])
+        v = fit._variance(theta, self.intensity[a], self.s2)
+        resid = (self.counts[a] / v - 1.0).reshape(a.size, -1)
+        flat = deriv.reshape(a.size, 4, -1)
+        grad = np.einsum("bik,bk->bi", flat, resid)
+        fisher = np.einsum("bik,bjk->bij", flat / v.reshape(a.size, 1, -1), flat)
+        return fisher, grad
+
+    def propose(self, a: np.ndarray, theta: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        trial = self.fit._bounded(theta, step, self.s2)
+        return trial, np.abs(trial[:, :2] - theta[:, :2]).max(axis=1)
+
+    def cost(self, a: np.ndarray, trial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        i_trial = self.forward.value(a, trial[:, :2])
+        return -self.fit._loglik(trial, i_trial, self.counts[a], self.s2), i_trial
+
+    def accept(self, acc: np.ndarray, intensity: np.ndarray) -> None:
+        self.intensity[acc] = intensity
+        self.need_jac[acc] = True

@@ -193,3 +193,22 @@ def test_from_dataset_config_uses_the_manifest_optics_and_noise():
     est = MaximumLikelihood.from_dataset_config(config)
     assert (est.read_noise_e, est.w0_over_r, est.model.numerics.pupil_samples) == (5.0, 0.5, 80)
     assert est.model.numerics.subpixel == Numerics().subpixel
+
+
+def test_mle_with_auto_pupil_samples_picks_the_grid_its_prior_needs():
+    """p = 2, w0/R = 0.5 at the corner of the paper's range (|S_i| = 4 pi): the explicit N = 96 aliases
+    1.4e-4 of the energy, above the fit's 1e-4, and raises naming ``priors``; "auto" moves to 128 (6.1e-6)
+    and recovers a noiseless spot of that grid to 1e-4 px."""
+    from simulator.optics import Numerics, SpotModel
+
+    seidel = np.full((1, 5), FOUR_PI)
+    optics = dict(pixels_per_lambda_f_over_d=2.0, w0_over_r=0.5)
+    with pytest.raises(ValueError, match="priors"):
+        MaximumLikelihood(**optics)(np.ones((1, 32, 32)), seidel)
+    auto = MaximumLikelihood(**optics, numerics=Numerics(pupil_samples="auto"))
+    truth = np.array([[15.3, 16.2]])
+    render = SpotModel(2.0, 0.5, numerics=Numerics(pupil_samples=128, alias_tolerance=1e-4))
+    clean = 5e3 * render(seidel, truth) + 2.0
+    result = auto.estimate(clean, seidel)
+    assert auto.model.pupil_samples == 128 and "'auto' -> 128" in repr(auto.model)
+    np.testing.assert_allclose(result.xy, truth, rtol=0, atol=1e-4)

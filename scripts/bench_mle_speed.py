@@ -1,0 +1,242 @@
+#!/usr/bin/env python
+"""Accuracy versus time of the maximum-likelihood fit (``mle``) and its least-squares Gaussian peer.
+
+Spots of the data set's range (Seidel uniform in +-4 pi, random azimuth, p = 1.5, w0/R = 0.4, 32 x 32,
+2 e- background, 3 e- read noise, SNR uniform in 5 to 30 dB, positions within 5 px of the window centre)
+rendered with the default spot model (N = 96, float32) and Poisson plus read noise. Each configuration
+fits the same windows with the exact prior in one process (timed on the second of two identical calls,
+after Dr.Jit has compiled for that batch size); per configuration: batched fits per second,
+RMSE / CRLB per SNR bin (the bound at the truth), coverage of the 1-sigma interval per axis, mean
+iterations, the start's RMSE, flags. Configurations vary the stopping (``max_iter``, ``ltol``,
+``xtol_px``), the forward model (``forward``), the pupil samples of the fit's model and its Dr.Jit
+precision. The peer is ``scipy.optimize.least_squares`` (MINPACK ``lm``, analytic Jacobian) of the
+pixel-integrated elliptical Gaussian of ``estimator.gfit``, one window per call, from the
+adaptive-threshold centroid start, with the sigma of ``estimator.gfit``.
+
+    python scripts/bench_mle_speed.py [--n 600] [--seed 0] [--out docs/benchmarks/mle-speed]
+        [--configs default,shift,...] [--peer-n 300]
+
+Writes ``OUT.json``, ``OUT.md`` and ``OUT.png``; the machine record (CPU, cores, load average before and
+after) goes into the JSON and the table's header, since every rate depends on what else runs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from estimator.bound import crlb  # noqa: E402
+from estimator.classic import AdaptiveThresholdCoG  # noqa: E402
+from estimator.evaluate.timing import machine_info  # noqa: E402
+from estimator.gfit import GaussianFit, gaussian_profile  # noqa: E402
+from estimator.mle import MaximumLikelihood  # noqa: E402
+from simulator.detector.snr import peak_fraction_of, photons_for_snr  # noqa: E402
+from simulator.optics import Numerics, SpotModel  # noqa: E402
+
+BINS = ((5, 10), (10, 15), (15, 20), (20, 25), (25, 30))
+BACKGROUND, READ_NOISE = 2.0, 3.0
+
+CONFIGS = {
+    "default": {},
+    "shift": {"forward": "shift"},
+    "shift ltol 1e-4": {"forward": "shift", "ltol": 1e-4},
+    "shift max_iter 5": {"forward": "shift", "max_iter": 5},
+    "max_iter 3": {"max_iter": 3},
+    "ltol 1e-4": {"ltol": 1e-4},
+    "xtol 1e-3": {"xtol_px": 1e-3},
+    "N 64": {"numerics": Numerics(pupil_samples=64)},
+    "N 128": {"numerics": Numerics(pupil_samples=128)},
+    "float64": {"numerics": Numerics(dtype="float64")},
+    "shift float64": {"forward": "shift", "numerics": Numerics(dtype="float64")},
+}
+
+
+def make_spots(n: int, seed: int) -> dict:
+    rng = np.random.default_rng(seed)
+    model = SpotModel(1.5, 0.4)
+    seidel = rng.uniform(-4 * math.pi, 4 * math.pi, (n, 5))
+    azimuth = rng.uniform(-math.pi, math.pi, n)
+    truth = 15.5 + rng.uniform(-5.0, 5.0, (n, 2))
+    snr = rng.uniform(5.0, 30.0, n)
+    image = model(seidel, truth, azimuth)
+    flux = photons_for_snr(snr, peak_fraction_of(image), BACKGROUND, READ_NOISE)
+    windows = rng.poisson(flux[:, None, None] * image + BACKGROUND) + rng.normal(0.0, READ_NOISE, image.shape)
+    bound = crlb(seidel, truth, flux, BACKGROUND, READ_NOISE, model=model, azimuth_rad=azimuth)
+    return dict(seidel=seidel, azimuth=azimuth, truth=truth, snr=snr, flux=flux, windows=windows,
+                sigma=np.stack([bound.sigma_x, bound.sigma_y], axis=1), sigma_r=np.asarray(bound.sigma_r))
+
+
+def summarise(xy: np.ndarray, sigma_xy: np.ndarray, flags: np.ndarray, spots: dict, seconds: float) -> dict:
+    err = xy - spots["truth"]
+    ok = flags == 0
+    rows = []
+    for lo, hi in BINS:
+        sel = ok & (spots["snr"] >= lo) & (spots["snr"] < hi)
+        if not sel.any():
+            rows.append({"snr_db": [lo, hi], "n": 0})
+            continue
+        rmse = float(np.sqrt((err[sel] ** 2).sum(axis=1).mean()))
+        bound = float(np.sqrt((spots["sigma_r"][sel] ** 2).mean()))
+        rows.append({"snr_db": [lo, hi], "n": int(sel.sum()), "rmse_px": rmse, "crlb_px": bound,
+                     "ratio": rmse / bound, "se": 1.0 / math.sqrt(2 * sel.sum())})
+    z = np.abs(err[ok]) / sigma_xy[ok]
+    return {"fits_per_s": len(xy) / seconds, "seconds": seconds, "n": len(xy), "unflagged": int(ok.sum()),
+            "flag_counts": {str(int(v)): int(c) for v, c in zip(*np.unique(flags, return_counts=True))},
+            "coverage_1sigma": float((z <= 1.0).mean()) if ok.any() else None,
+            "worst_ratio": max((r["ratio"] for r in rows if r["n"]), default=None), "by_snr_bin": rows}
+
+
+def run_mle(options: dict, spots: dict) -> dict:
+    est = MaximumLikelihood(**options)
+    w, s, a = spots["windows"], spots["seidel"], spots["azimuth"]
+    est.fit(w, s, azimuth_rad=a)  # warm-up on the same batch: Dr.Jit compiles per batch size
+    t0 = time.perf_counter()
+    fit = est.fit(w, s, azimuth_rad=a)
+    seconds = time.perf_counter() - t0
+    sigma = np.sqrt(np.stack([fit.covariance[:, 0, 0], fit.covariance[:, 1, 1]], axis=1))
+    out = summarise(fit.theta[:, :2], sigma, fit.flags, spots, seconds)
+    out["mean_iterations"] = float(fit.iterations.mean())
+    out["start_rmse_px"] = float(np.sqrt(((fit.start[:, :2] - spots["truth"]) ** 2).sum(axis=1).mean()))
+    out["pupil_samples"] = est.model.pupil_samples
+    return out
+
+
+def gaussian_peer(windows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """``least_squares(method="lm")`` per window on the elliptical pixel-integrated Gaussian."""
+    from scipy.optimize import least_squares
+
+    n, h, w = windows.shape
+    t0 = time.perf_counter()
+    start = AdaptiveThresholdCoG()._estimate_local(windows, None)
+    p0 = GaussianFit()._initial(windows, start.xy)
+    xy, sigma, flags = start.xy.copy(), np.full((n, 2), np.inf), start.flags.copy()
+    for k in np.flatnonzero(start.flags == 0):
+        data = windows[k]
+
+        def parts(p):
+            ex, ex_c, ex_l = gaussian_profile(p[None, 0], p[None, 2], w)
+            ey, ey_c, ey_l = gaussian_profile(p[None, 1], p[None, 3], h)
+            return ex[0], ex_c[0], ex_l[0], ey[0], ey_c[0], ey_l[0]
+
+        def resid(p):
+            ex, _, _, ey, _, _ = parts(p)
+            return (p[4] * np.outer(ey, ex) + p[5] - data).ravel()
+
+        def jac(p):
+            ex, ex_c, ex_l, ey, ey_c, ey_l = parts(p)
+            a = p[4]
+            cols = [a * np.outer(ey, ex_c), a * np.outer(ey_c, ex), a * np.outer(ey, ex_l),
+                    a * np.outer(ey_l, ex), np.outer(ey, ex), np.ones((h, w))]
+            return np.stack([c.ravel() for c in cols], axis=1)
+
+        res = least_squares(resid, p0[k], jac=jac, method="lm")
+        inside = -0.5 <= res.x[0] <= w - 0.5 and -0.5 <= res.x[1] <= h - 0.5
+        if not (res.success and np.all(np.isfinite(res.x)) and res.x[4] > 0 and inside):
+            flags[k] = 2
+            continue
+        xy[k] = res.x[:2]
+        j = res.jac
+        cost = float(res.fun @ res.fun)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cov = np.linalg.pinv(j.T @ j) * cost / max(h * w - 6, 1)
+        sigma[k] = np.sqrt(np.abs(np.diagonal(cov)[:2]))
+    return xy, sigma, flags, time.perf_counter() - t0
+
+
+def run_peer(spots: dict, n_peer: int) -> dict:
+    sub = {k: v[:n_peer] for k, v in spots.items()}
+    gaussian_peer(sub["windows"][:4])
+    xy, sigma, flags, seconds = gaussian_peer(sub["windows"])
+    out = summarise(xy, sigma, flags, sub, seconds)
+    t0 = time.perf_counter()
+    est = GaussianFit()
+    res = est.estimate(sub["windows"])
+    out["batched_gfit_fits_per_s"] = n_peer / (time.perf_counter() - t0)
+    out["batched_gfit_max_diff_px"] = float(np.nanmax(np.abs(np.where(
+        (res.flags == 0)[:, None] & (flags == 0)[:, None], res.xy - xy, 0.0))))
+    return out
+
+
+def format_markdown(report: dict) -> str:
+    m = report["machine"]
+    lines = [f"# MLE accuracy versus time ({report['n']} spots, seed {report['seed']})", "",
+             f"Machine: {m.get('cpu_model')}, {m.get('cores')} cores, load average before "
+             f"{report['load_before']} and after {report['load_after']} (rates depend on the load).", "",
+             "| configuration | fits/s | mean iter | start RMSE px | worst RMSE/CRLB | coverage 1 sigma | unflagged |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in report["configs"].items():
+        lines.append(f"| {name} | {r['fits_per_s']:.1f} | {r.get('mean_iterations', float('nan')):.2f} | "
+                     f"{r.get('start_rmse_px', float('nan')):.3f} | {r['worst_ratio'] or float('nan'):.3f} | "
+                     f"{r['coverage_1sigma'] or float('nan'):.3f} | {r['unflagged']}/{r['n']} |")
+    lines += ["", "RMSE / CRLB per SNR bin (dB):", "",
+              "| configuration | " + " | ".join(f"{lo}-{hi}" for lo, hi in BINS) + " |",
+              "|---|" + "---|" * len(BINS)]
+    for name, r in report["configs"].items():
+        cells = [f"{b['ratio']:.3f}" if b["n"] else "-" for b in r["by_snr_bin"]]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def plot(report: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name, r in report["configs"].items():
+        if r["worst_ratio"] is None:
+            continue
+        ax.scatter(1e3 / r["fits_per_s"], r["worst_ratio"], label=name)
+    ax.axhline(1.05, color="grey", lw=0.8, ls="--")
+    ax.set_xscale("log")
+    ax.set_xlabel("ms per fit (batched; peer: per window)")
+    ax.set_ylabel("worst RMSE / CRLB over SNR bins")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=600)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks" / "mle-speed"))
+    ap.add_argument("--configs", default=",".join(CONFIGS), help="comma-separated names of " + ", ".join(CONFIGS))
+    ap.add_argument("--peer-n", type=int, default=300, help="windows for the scipy peer (0: none)")
+    args = ap.parse_args(argv)
+    names = [c for c in args.configs.split(",") if c]
+    unknown = [c for c in names if c not in CONFIGS]
+    if unknown:
+        ap.error(f"unknown configurations {unknown}; known: {list(CONFIGS)}")
+    machine = machine_info()
+    spots = make_spots(args.n, args.seed)
+    report = {"n": args.n, "seed": args.seed, "machine": machine, "load_before": machine.get("load_average"),
+              "configs": {}}
+    for name in names:
+        report["configs"][name] = run_mle(CONFIGS[name], spots)
+        print(f"{name}: {report['configs'][name]['fits_per_s']:.1f} fits/s", flush=True)
+    if args.peer_n > 0:
+        report["configs"]["scipy least_squares Gaussian"] = run_peer(spots, min(args.peer_n, args.n))
+    report["load_after"] = machine_info().get("load_average")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".json").write_text(json.dumps(report, indent=1, default=str))
+    out.with_suffix(".md").write_text(format_markdown(report))
+    plot(report, out.with_suffix(".png"))
+    print(format_markdown(report))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
