@@ -263,20 +263,31 @@ def _device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = True) -> None:
+def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = True, robust: bool | None = None) -> None:
+    """Loss and RMSE per epoch. A robust run (epoch records with ``val_nll``) plots its Gaussian NLL on a
+    linear axis (it is negative) with the validation NLL beside it, and the RMSE of the position offset."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     epochs = [h["epoch"] + 1 for h in history]
+    robust = any("val_nll" in h for h in history) if robust is None else robust
     fig, (ax_loss, ax_rmse) = plt.subplots(1, 2, figsize=(10, 4))
-    ax_loss.semilogy(epochs, [h["train_loss"] for h in history], "o-")
-    ax_loss.set(xlabel="epoch", ylabel="training loss (MSE / bias_scale^2)", title="Loss (eq. 5)")
+    if robust:
+        ax_loss.plot(epochs, [h["train_loss"] for h in history], "o-", label="train")
+        if any("val_nll" in h for h in history):
+            ax_loss.plot(epochs, [h.get("val_nll", float("nan")) for h in history], "s-", label="validation")
+        ax_loss.set(xlabel="epoch", ylabel="Gaussian NLL per spot (both axes)", title="Loss (Gaussian NLL)")
+        ax_loss.legend()
+    else:
+        ax_loss.semilogy(epochs, [h["train_loss"] for h in history], "o-")
+        ax_loss.set(xlabel="epoch", ylabel="training loss (MSE / bias_scale^2)", title="Loss (eq. 5)")
     train_label = "train (dropout on)" if dropout else "train"
     ax_rmse.semilogy(epochs, [h["train_rmse_px"] for h in history], "o-", label=train_label)
     ax_rmse.semilogy(epochs, [h["val_rmse_px"] for h in history], "s-", label="validation")
-    ax_rmse.set(xlabel="epoch", ylabel="bias RMSE (px)", title="RMSE of the predicted CoG bias")
+    what = "offset (position)" if robust else "CoG bias"
+    ax_rmse.set(xlabel="epoch", ylabel=f"{what} RMSE (px)", title=f"RMSE of the predicted {what}")
     ax_rmse.legend()
     for ax in (ax_loss, ax_rmse):
         ax.grid(True, which="both", alpha=0.3)
@@ -514,7 +525,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         if improved:
             save_checkpoint(checkpoint, out_dir / BEST)
         _log(log_path, record)
-        _write_curves(history, out_dir / CURVES, any(getattr(config.net, k) > 0 for k in DROPOUT_FIELDS))
+        _write_curves(history, out_dir / CURVES, any(getattr(config.net, k) > 0 for k in DROPOUT_FIELDS), robust)
         if config.progress:
             tqdm.write(f"epoch {epoch + 1}: loss {record['train_loss']:.4g}, val RMSE {val_rmse:.4g} px "
                        f"(best {best_rmse:.4g} at {best_epoch + 1}), {last_epoch_s:.0f} s")
