@@ -283,8 +283,18 @@ def evaluate(settings: EvaluationSettings, command: str = "",
 
     results: dict[str, Any] = {}
     errors: dict[str, np.ndarray] = {}
-    for name, est in ests.items():
-        result, seconds = timed_estimate(est, windows, seidel, azimuth_rad=azimuth)
+    for name, est in list(ests.items()):
+        try:
+            result, seconds = timed_estimate(est, windows, seidel, azimuth_rad=azimuth)
+        except ValueError as err:
+            if azimuth is None or "azimuth_rad" not in str(err):
+                raise
+            # An estimator conditioned on five window-frame numbers (net-paper, net-notoken) cannot take
+            # spots at arbitrary field azimuths: reported as skipped, not as an error of the run.
+            skipped[name] = f"cannot take this data set's field azimuths: {err}"
+            del ests[name]
+            log(f"skip {name}: {skipped[name]}")
+            continue
         err = result.xy - truth
         errors[name] = err
         single = single_spot_rate(est, windows, seidel, settings.single_n, settings.single_budget_s)
