@@ -3,7 +3,8 @@
 For each prior condition (exact Seidel prior, perturbed ``S_i (1 + gamma eps)`` with ``eps ~ N(0, 1)`` per
 coefficient (the paper's eq. 8), and the zero prior) the ``mle`` estimator, built from the data set's own
 manifest ``config`` (the same optics, numerics and read noise that made the windows), localizes every
-spot (converged: no ``FALLBACK``, ``NOT_CONVERGED`` or ``INVALID`` flag); the bound is :func:`estimator.bound.crlb` at the truth with the true Seidel vector, signal and
+spot (converged: no ``FALLBACK``, ``NOT_CONVERGED`` or ``INVALID`` flag); the bound is
+:func:`estimator.bound.crlb` at the truth with the true Seidel vector, signal and
 background. Per SNR bin the report gives ``n``, the converged fraction, the RMSE of the converged spots
 (x, y and the distance), the bound ``sqrt(mean(sigma_r^2))`` over the same spots, their ratio with its
 standard error, and the fraction of converged spots whose error exceeds 5 ``sigma_r`` (a fit caught on a

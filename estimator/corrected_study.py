@@ -260,9 +260,9 @@ def run_study(n: int = 200, seed: int = 20_240_614, max_passes: int = 4, diag_sp
               sequence_frames: int = 2000, regimes: Sequence[str] = ("bench", "dataset"), mle: bool = True,
               log: Any = print) -> dict[str, Any]:
     """The whole study (module notes); JSON-serialisable."""
-    from simulator.machine import machine_info
-
     import drjit
+
+    from simulator.machine import machine_info
 
     result: dict[str, Any] = {
         "format": "doublespot-model-corrected/1", "n_per_regime": int(n), "seed": int(seed),
@@ -285,7 +285,7 @@ def run_study(n: int = 200, seed: int = 20_240_614, max_passes: int = 4, diag_sp
                 f"coverage {entry['mle']['coverage_1sigma']:.3f}")
         entry["diagnosis"] = _diagnosis(config, data, diag_spots, diag_draws, rng)
         entry["speed"] = _speed(config, data, sequence_frames, rng)
-        log(f"  speed: " + ", ".join(f"{b}-mc {v['per_spot_spots_per_s']:.0f}/s per spot, "
+        log("  speed: " + ", ".join(f"{b}-mc {v['per_spot_spots_per_s']:.0f}/s per spot, "
                                      f"{v['tabulated_spots_per_s']:.0f}/s tabulated"
                                      for b, v in entry["speed"].items() if isinstance(v, dict)))
         result["regimes"][name] = entry

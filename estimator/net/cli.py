@@ -34,7 +34,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--init", default=None, metavar="CHECKPOINT",
                         help="fine-tune: start from this checkpoint's weights and normalisation (fresh optimizer "
                         "and schedule); its path and sha256 are recorded in the run's config and log")
-    parser.add_argument("--resume", action="store_true", help="continue the run in --out from last.pt with its stored configuration "
+    parser.add_argument("--resume", action="store_true",
+                        help="continue the run in --out from last.pt with its stored configuration "
                         "(only --device, --threads, --max-minutes and --no-progress apply; --data must be the same data "
                         "set, checked by its manifest hash)")
     parser.add_argument("--overwrite", action="store_true",

@@ -100,8 +100,8 @@ def run(args: argparse.Namespace) -> int:
     from estimator.spacing import bench, figures, report
     from estimator.spacing.roster import build_roster
     from estimator.spacing.simulated import SimulatedConfig, run_simulated
-    from simulator.render.benchmark import machine_info
     from simulator.errors import UsageError, check_output_folder
+    from simulator.render.benchmark import machine_info
     from simulator.scene import load_scene
 
     _check(args)

@@ -39,10 +39,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..machine import cpu_model
+from .benchmark_report import row_line as _row_line
+from .benchmark_report import write_outputs
 from .numerics import Numerics
 from .pupil import alias_energy_fraction, make_pupil_grid, seidel_coefficients
-from ..machine import cpu_model
-from .benchmark_report import row_line as _row_line, write_outputs
 from .spot import SamplingError, SpotModel
 
 __all__ = ["Geometry", "BenchmarkConfig", "quick_config", "spot_set", "centroids", "compare",

@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-
 __all__ = ["row_line", "write_outputs"]
 
 
@@ -21,11 +20,13 @@ def row_line(r: dict) -> str:
 
 
 # ---------------------------------------------------------------------------------------------------
-_TABLE = (("role", "role", "s"), ("stop", "stop", ""), ("N", "N", "d"), ("q", "q", "d"), ("rule", "rule", "s"), ("dtype", "dtype", "s"),
+_TABLE = (("role", "role", "s"), ("stop", "stop", ""), ("N", "N", "d"), ("q", "q", "d"), ("rule", "rule", "s"),
+          ("dtype", "dtype", "s"),
           ("status", "status", "s"), ("alias spots", "n_alias_spots", "d"),
           ("CoG err max [px]", "centroid_err_px_max", ".2e"), ("CoG err rms [px]", "centroid_err_px_rms", ".2e"),
           ("pixel err / peak", "pixel_err_rel_max", ".2e"),
-          ("CoG err max, all spots, check off [px]", "all_spots_unchecked", ".2e"), ("ms/spot batched", "ms_per_spot_batched", ".3f"),
+          ("CoG err max, all spots, check off [px]", "all_spots_unchecked", ".2e"),
+          ("ms/spot batched", "ms_per_spot_batched", ".3f"),
           ("ms/spot kernel", "ms_per_spot_kernel", ".3f"), ("ms single", "ms_per_spot_single", ".2f"),
           ("GFLOP/s", "matmul_gflops_achieved", ".1f"))
 

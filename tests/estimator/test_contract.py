@@ -9,8 +9,7 @@ import numpy as np
 import pytest
 
 import estimator
-from estimator import Estimate, Flag
-from estimator import base
+from estimator import Estimate, Flag, base
 
 EXPECTED = {"cog", "tcog", "atcog", "iwcog", "gfit", "windowed", "mle", "net", "net-paper", "net-notoken",
             "atcog-mc", "windowed-mc", "gfit-mc"}

@@ -14,8 +14,15 @@ pytest.importorskip("onnxruntime")
 from estimator.net.checkpoint import CHECKPOINT_FORMAT, save_checkpoint  # noqa: E402
 from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation  # noqa: E402
 from estimator.net.onnx_export import (  # noqa: E402
-    ONNX_OPSET, OnnxPredictor, export_onnx, measure_throughput, parity, parity_tolerance_px, random_inputs,
-    spot_inputs, torch_bias,
+    ONNX_OPSET,
+    OnnxPredictor,
+    export_onnx,
+    measure_throughput,
+    parity,
+    parity_tolerance_px,
+    random_inputs,
+    spot_inputs,
+    torch_bias,
 )
 from estimator.net.predict import NetPredictor  # noqa: E402
 from simulator.cli import main  # noqa: E402

@@ -5,8 +5,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from simulator.render.shot import (GUIDE_CELLS, MAX_TABLE_LEVEL, flat_poisson, frame_shot_noise,
-                                   poisson_inverse_table)
+from simulator.render.shot import GUIDE_CELLS, MAX_TABLE_LEVEL, flat_poisson, frame_shot_noise, poisson_inverse_table
 
 
 @pytest.mark.parametrize("level", [0.3, 20.0, 517.25])

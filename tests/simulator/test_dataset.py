@@ -8,8 +8,8 @@ import pytest
 from simulator.dataset import DatasetConfig, generate, load_split, make_samples, split_indices
 from simulator.dataset.cli import main as dataset_main
 from simulator.dataset.generate import cog
-from simulator.io.atomic import file_sha256 as sha256_of
 from simulator.detector.snr import snr_db_of
+from simulator.io.atomic import file_sha256 as sha256_of
 
 
 @pytest.fixture(scope="module")

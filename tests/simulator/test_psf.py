@@ -10,11 +10,10 @@ import math
 
 import numpy as np
 import pytest
+from psf_helpers import cog, peak_relative_error
 from scipy.special import erf, j1
 
 from simulator.optics import Numerics, SpotModel
-
-from psf_helpers import cog, peak_relative_error
 
 F64 = dict(dtype="float64")
 RNG_SEED = 20240611
@@ -106,7 +105,8 @@ def _pupil_energy_exact(a: float) -> float:
 def test_psf_airy_matches_bessel_and_converges_in_n():
     # Uniform pupil with a hard stop: w0/R = 100 makes the amplitude vary by 1e-4 across the disc; a
     # radial Hankel integral of that pupil differs from the Airy form by < 7.5e-6 of the peak (first
-    # order in 1/a^2 cancels at the peak after normalisation), below every bound used here.  This test isolates the shape: the image is rescaled from
+    # order in 1/a^2 cancels at the peak after normalisation), below every bound used here.
+    # This test isolates the shape: the image is rescaled from
     # the model's sampled pupil energy to the exact disc energy (see
     # ``test_psf_stop_window_holds_its_energy_fraction`` for the normalisation itself).  With the
     # area-coverage rim the residual falls at least like h^2 = (2/N)^2; measured 7e-5, 4e-5, 4e-6 for

@@ -6,11 +6,10 @@ import math
 
 import numpy as np
 import pytest
+from psf_helpers import cog, peak_relative_error
 
 from simulator.optics import Numerics, SamplingError, SpotModel
 from simulator.optics.reference import fft_intensity, mft_windows
-
-from psf_helpers import cog, peak_relative_error
 
 F64 = dict(dtype="float64")
 RNG_SEED = 7_2024
