@@ -298,10 +298,14 @@ def test_ablation_needs_both_networks():
     row = {"n": 4, "rmse_px": 0.5, "crlb_px": 0.25, "rmse_over_crlb": 2.0,
            "by_snr_bin": [{"snr_db_lo": 5.0, "snr_db_hi": 10.0, "n": 4, "rmse_px": 0.5, "crlb_px": 0.25,
                            "rmse_over_crlb": 2.0}]}
-    assert runner.ablation({"net": row}, {}) is None
+    with_token, without = runner.ABLATION
+    assert runner.ablation({with_token: row}, {}) is None
     worse = {**row, "rmse_px": 1.0, "rmse_over_crlb": 4.0}
     worse["by_snr_bin"] = [{**row["by_snr_bin"][0], "rmse_px": 1.0, "rmse_over_crlb": 4.0}]
-    both = runner.ablation({"net": row, "net-notoken": worse}, {})
+    # the shipped net-notoken is the paper's design without the token: it is paired with net-paper
+    assert runner.ABLATION == ("net-paper", "net-notoken")
+    assert runner.ablation({"net": row, without: worse}, {}) is None
+    both = runner.ablation({with_token: row, without: worse}, {})
     assert both["overall"]["rmse_ratio_without_over_with"] == 2.0 and "subset" not in both
     assert both["by_snr_bin"][0]["net-notoken"] == {"rmse_px": 1.0, "rmse_over_crlb": 4.0}
 
