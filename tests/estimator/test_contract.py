@@ -76,8 +76,10 @@ class TestEstimatorContract:
         assert result.xy.dtype == np.float64 and result.flags.dtype == np.uint8
         tol = noiseless_tolerance(name, est)
         np.testing.assert_allclose(result.xy, truth, rtol=0, atol=tol)
-        # A Gaussian is not the spot model's shape: a model-based fit (mle) says so with MISFIT, nothing else.
-        assert not (result.flags & ~np.uint8(Flag.MISFIT)).any()
+        # A Gaussian is not the spot model's shape: a model-based fit (mle) says so with MISFIT; a noiseless
+        # window lies outside any noisy training range, which a learned estimator says with OUT_OF_RANGE.
+        # Nothing else may be raised.
+        assert not (result.flags & ~np.uint8(Flag.MISFIT | Flag.OUT_OF_RANGE)).any()
         np.testing.assert_array_equal(est(spots(truth[:, 0], truth[:, 1]), priors=np.zeros((4, 5))), result.xy)
 
     def test_batch_of_one_equals_batch_of_many(self, name, spots):
