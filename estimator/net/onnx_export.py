@@ -54,7 +54,7 @@ import torch
 
 from estimator.net.checkpoint import load_checkpoint, model_from_checkpoint
 from estimator.net.model import N_CONDITION_ROBUST, N_SEIDEL, WINDOW_PX, AberrationConditionedNet
-from estimator.net.predict import check_inputs, robust_positions
+from estimator.net.predict import batched, check_inputs, robust_positions
 
 __all__ = [
     "ONNX_OPSET", "OPSET_RANGE", "PARITY_ATOL_PX", "PARITY_RTOL", "PAPER_EDGE_PROJECTION", "METADATA_PREFIX",
@@ -253,13 +253,8 @@ class OnnxPredictor:
 
     def forward_prepared(self, windows: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """``(B, 4)`` float64 raw output of a robust graph on prepared inputs."""
-        out = np.empty((windows.shape[0], 4), dtype=np.float64)
-        for start in range(0, windows.shape[0], self.batch_size):
-            stop = start + self.batch_size
-            feeds = {"windows": np.ascontiguousarray(windows[start:stop], dtype=np.float32),
-                     "condition": np.ascontiguousarray(condition[start:stop], dtype=np.float32)}
-            out[start:stop] = self.session.run([ROBUST_OUTPUT_NAME], feeds)[0]
-        return out
+        return batched(lambda w, c: self.session.run([ROBUST_OUTPUT_NAME], {"windows": w, "condition": c})[0],
+                       windows, condition, self.batch_size, 4)
 
     def predict(self, windows: Any, priors: Any, azimuth_rad: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Window-pixel positions, sigma and flags of a robust export, as ``NetPredictor.predict``."""
@@ -274,13 +269,8 @@ class OnnxPredictor:
         windows, priors = check_inputs(windows, priors)
         if self.design != "paper":
             raise ValueError(f"path = {str(self.path)!r}: a robust export predicts positions; use predict")
-        out = np.empty((windows.shape[0], 2), dtype=np.float64)
-        for start in range(0, windows.shape[0], self.batch_size):
-            stop = start + self.batch_size
-            feeds = {"windows": np.ascontiguousarray(windows[start:stop], dtype=np.float32),
-                     "priors": np.ascontiguousarray(priors[start:stop], dtype=np.float32)}
-            out[start:stop] = self.session.run([OUTPUT_NAME], feeds)[0]
-        return out
+        return batched(lambda w, p: self.session.run([OUTPUT_NAME], {"windows": w, "priors": p})[0],
+                       windows, priors, self.batch_size, 2)
 
     def __call__(self, windows: np.ndarray, priors: np.ndarray, cog_xy: np.ndarray) -> np.ndarray:
         """Corrected positions ``cog_xy - bias`` (B, 2) float64, (x, y) in the frame of ``cog_xy``."""

@@ -30,6 +30,17 @@ def check_inputs(windows: Any, priors: Any) -> tuple[np.ndarray, np.ndarray]:
     return windows, priors
 
 
+def batched(run: Any, first: np.ndarray, second: np.ndarray, batch_size: int, width: int) -> np.ndarray:
+    """``(B, width)`` float64 of ``run(first[k], second[k])`` over batches of ``batch_size`` rows, the two
+    inputs cast to float32 (the network's precision); shared by PyTorch and onnxruntime inference."""
+    out = np.empty((first.shape[0], width), dtype=np.float64)
+    for start in range(0, first.shape[0], batch_size):
+        stop = start + batch_size
+        out[start:stop] = run(np.ascontiguousarray(first[start:stop], dtype=np.float32),
+                              np.ascontiguousarray(second[start:stop], dtype=np.float32))
+    return out
+
+
 #: Relative margin beyond the training range of each condition component before ``OUT_OF_RANGE`` is set
 #: (of the component's span, so a prior at the edge of the training range is not flagged).
 RANGE_MARGIN = 0.02
@@ -95,13 +106,12 @@ class NetPredictor:
         if self.design != "paper":
             raise ValueError(f"checkpoint {str(self.checkpoint)!r}: a {self.design!r} network predicts positions, "
                              "not a CoG bias; use NetPredictor.predict")
-        out = np.empty((windows.shape[0], 2), dtype=np.float64)
-        for start in range(0, windows.shape[0], self.batch_size):
-            stop = start + self.batch_size
-            w = torch.as_tensor(windows[start:stop], dtype=torch.float32, device=self.device)
-            s = torch.as_tensor(priors[start:stop], dtype=torch.float32, device=self.device)
-            out[start:stop] = self.model(w, s).to(torch.float64).cpu().numpy()
-        return out
+        return batched(self._run, windows, priors, self.batch_size, 2)
+
+    def _run(self, first: np.ndarray, second: np.ndarray) -> np.ndarray:
+        w = torch.as_tensor(first, device=self.device)
+        s = torch.as_tensor(second, device=self.device)
+        return self.model(w, s).to(torch.float64).cpu().numpy()
 
     def __call__(self, windows: np.ndarray, priors: np.ndarray, cog_xy: np.ndarray) -> np.ndarray:
         """Corrected positions ``cog_xy - bias`` (B, 2) float64, (x, y) in the frame of ``cog_xy`` (window or
@@ -114,13 +124,7 @@ class NetPredictor:
     @torch.no_grad()
     def forward_prepared(self, windows: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """``(B, 4)`` float64 raw output of a robust network on prepared inputs (``estimator.net.inputs``)."""
-        out = np.empty((windows.shape[0], 4), dtype=np.float64)
-        for start in range(0, windows.shape[0], self.batch_size):
-            stop = start + self.batch_size
-            w = torch.as_tensor(windows[start:stop], dtype=torch.float32, device=self.device)
-            c = torch.as_tensor(condition[start:stop], dtype=torch.float32, device=self.device)
-            out[start:stop] = self.model(w, c).to(torch.float64).cpu().numpy()
-        return out
+        return batched(self._run, windows, condition, self.batch_size, 4)
 
     def predict(self, windows: Any, priors: Any, azimuth_rad: Any = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Window-pixel positions, sigma and flags of a robust network (:func:`robust_positions`)."""
