@@ -298,6 +298,14 @@ def window_frame_seidel(seidel: Any, azimuth_rad: Any, atol: float = 1e-9) -> np
     return out
 
 
+def check_window_size(shape: tuple[int, ...], window: int) -> None:
+    """``ValueError`` naming ``windows`` when ``(..., H, W)`` is not the ``window x window`` a model renders."""
+    h, w = shape[-2:]
+    if h != window or w != window:
+        raise ValueError(f"windows: size {h} x {w} does not match the model window {window} "
+                         f"(construct the estimator with window={h})")
+
+
 def window_centre(shape: tuple[int, ...]) -> np.ndarray:
     """Window-pixel ``(x, y)`` of the centre of a window of shape ``(..., H, W)``: ``((W-1)/2, (H-1)/2)``."""
     return np.array([(shape[-1] - 1) / 2.0, (shape[-2] - 1) / 2.0])

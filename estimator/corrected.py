@@ -69,7 +69,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, Flag, register, validate_azimuth, validate_inputs
+from estimator.base import Estimate, Estimator, Flag, check_window_size, register, validate_azimuth, validate_inputs
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
 from estimator.gfit import GaussianFit, gaussian_profile
 from estimator.windowed import WindowedCentroid
@@ -382,9 +382,7 @@ class ModelCorrected(Estimator):
         w, p, _ = validate_inputs(windows, priors)
         phi = validate_azimuth(azimuth_rad, w.shape[0])
         n, h, wd = w.shape
-        if h != self.window or wd != self.window:
-            raise ValueError(f"windows: size {h} x {wd} does not match the model window {self.window} "
-                             f"(construct the estimator with window={h})")
+        check_window_size(w.shape, self.window)
         if isinstance(self._base, (GaussianFit, WindowedCentroid)):
             base, params = self._base.fit(w)        # gfit: its parameters; windowed: its window sigma
         else:

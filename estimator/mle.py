@@ -49,7 +49,16 @@ from typing import Any
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, Flag, register, validate_azimuth, validate_inputs, window_centre
+from estimator.base import (
+    Estimate,
+    Estimator,
+    Flag,
+    check_window_size,
+    register,
+    validate_azimuth,
+    validate_inputs,
+    window_centre,
+)
 from estimator.bound import covariance_from_fisher
 from estimator.forward import FullForward, ShiftForward
 from estimator.lm import ABANDONED, MAX_ITER, LMSettings, levenberg_marquardt
@@ -295,9 +304,7 @@ class MaximumLikelihood(Estimator):
         windows, priors, _ = validate_inputs(windows, priors)
         phi = validate_azimuth(azimuth_rad, windows.shape[0])
         b, h, w = windows.shape
-        if h != self.window or w != self.window:
-            raise ValueError(f"windows: size {h} x {w} does not match the model window {self.window} "
-                             f"(construct the estimator with window={h})")
+        check_window_size(windows.shape, self.window)
         data = windows * self.gain_e_per_adu
         seidel = np.zeros((b, 5)) if priors is None else np.asarray(priors, dtype=np.float64)
         self._check_priors(seidel, w, h, phi)

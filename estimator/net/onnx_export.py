@@ -314,7 +314,6 @@ def robust_parity(model: AberrationConditionedNet, predictor: OnnxPredictor, win
     """:func:`parity` for a robust network: onnxruntime against PyTorch on the same windows, through the
     same float64 preprocessing; compares the positions (px) and the relative difference of sigma."""
     from estimator.net.inputs import prepare
-    from estimator.net.predict import out_of_range  # noqa: F401  (same module as robust_positions)
 
     windows, priors = check_inputs(windows, priors)
     phi = np.zeros(windows.shape[0]) if azimuth_rad is None else np.broadcast_to(azimuth_rad, (windows.shape[0],))

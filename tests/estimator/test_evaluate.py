@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import subprocess
 import sys
@@ -21,7 +22,8 @@ from estimator.evaluate.conditions import CONDITIONS, AberrationCondition, datas
 from estimator.evaluate.report import PAPER_REFERENCE
 from simulator.cli import main
 
-PAPER = Path("/work/shared/paper/aberration-conditioned-centroiding.md")
+# The paper's text is not part of the repository: the check below runs where DOUBLESPOT_PAPER names a copy.
+PAPER = Path(os.environ.get("DOUBLESPOT_PAPER", ""))
 ESTIMATOR_KEYS = {"rmse_px", "rmse_x_px", "rmse_y_px", "median_err_px", "p95_err_px", "bias_x_px", "bias_y_px",
                   "rmse_over_crlb", "spots_per_s", "spots_per_s_single", "flags", "by_snr_bin"}
 BIN_KEYS = {"snr_db_lo", "snr_db_hi", "n", "rmse_px", "crlb_px", "rmse_over_crlb"}
@@ -322,7 +324,8 @@ def test_unknown_estimator_name_is_a_clear_error(dataset):
         runner.build_estimators(["cog", "nope"], {}, {})
 
 
-@pytest.mark.skipif(not PAPER.is_file(), reason="the paper's text is not on this machine")
+@pytest.mark.skipif(not os.environ.get("DOUBLESPOT_PAPER") or not PAPER.is_file(),
+                    reason="DOUBLESPOT_PAPER does not name the paper's text")
 def test_paper_reference_numbers_are_quoted_from_the_paper():
     text = PAPER.read_text()
     for _, value, _ in PAPER_REFERENCE:
