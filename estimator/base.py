@@ -22,6 +22,17 @@ Conventions
   work in window coordinates and add the origin last, so a window at the corner of a 2048 x 2048 frame
   gives its local answer plus the origin, exact to the float64 rounding of that one addition (~1e-13 px).
 
+What an estimator uses
+----------------------
+Each estimator class declares in :attr:`Estimator.needs` what it uses besides the windows, as a frozenset
+of :data:`PRIORS` (its answer depends on the Seidel priors), :data:`AZIMUTH` (it takes priors in their
+field frame together with ``azimuth_rad`` and handles the rotation itself; every other estimator is given
+window-frame priors), :data:`OPTICS` (it models the spot: it is built with the optics and numerics of the
+:class:`simulator.optics.ForwardModel` that made the windows) and :data:`NOISE` (it models the noise: it
+is built with that model's effective read noise). :meth:`Estimator.from_forward` and :func:`build` build
+an estimator for a forward model from these declarations alone, so the evaluation runner and the spacing
+roster need no per-name rule.
+
 Registry
 --------
 Each estimator's own module registers its class with ``@register("name")``. :func:`get` and :func:`names`
@@ -39,18 +50,38 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
+from simulator.optics.pupil import validate_azimuth, window_frame_seidel
+
 __all__ = [
+    "AZIMUTH",
     "Estimate",
     "Estimator",
     "Flag",
+    "NEEDS",
+    "NOISE",
+    "OPTICS",
+    "PRIORS",
     "PROVIDER_MODULES",
+    "build",
     "get",
     "names",
+    "needs_of",
     "register",
     "validate_azimuth",
     "validate_inputs",
     "window_frame_seidel",
 ]
+
+PRIORS = "priors"
+"""``Estimator.needs``: the answer depends on the Seidel priors."""
+AZIMUTH = "azimuth"
+"""``Estimator.needs``: takes field-frame priors with their ``azimuth_rad`` (handles the rotation itself)."""
+OPTICS = "optics"
+"""``Estimator.needs``: built with the forward model's optics and numerics (it evaluates the spot model)."""
+NOISE = "noise"
+"""``Estimator.needs``: built with the forward model's effective read noise (it models the noise)."""
+NEEDS: frozenset[str] = frozenset({PRIORS, AZIMUTH, OPTICS, NOISE})
+"""Every declaration an estimator may make."""
 
 PROVIDER_MODULES: tuple[str, ...] = (
     "estimator.classic",
@@ -203,101 +234,6 @@ def validate_inputs(
     return w, p, o
 
 
-def validate_azimuth(azimuth_rad: Any, n: int) -> np.ndarray:
-    """Check and convert the ``azimuth_rad`` argument of the estimator interface.
-
-    Parameters
-    ----------
-    azimuth_rad : float or array_like or None
-        Azimuth of the priors' aberration frame in radians, a scalar (every spot) or ``(B,)``, finite;
-        ``None`` is 0 (the window's axes).
-    n : int
-        The batch size ``B``.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``(B,)`` float64 azimuths (zeros for ``None``).
-
-    Raises
-    ------
-    ValueError
-        Naming ``azimuth_rad``, for a shape other than ``()`` or ``(B,)`` or a non-finite entry.
-    """
-    if azimuth_rad is None:
-        return np.zeros(n)
-    try:
-        arr = np.asarray(azimuth_rad, dtype=np.float64)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"azimuth_rad: {azimuth_rad!r} is not a real number or array of them ({err})") from None
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ValueError(f"azimuth_rad: shape {arr.shape} must be () or ({n},) (one azimuth in radians per spot)")
-    bad = ~np.isfinite(arr)
-    if bad.any():
-        k = int(np.argmax(bad))
-        raise ValueError(f"azimuth_rad: entry {k} is {float(arr[k])!r}; every azimuth must be a finite angle in radians")
-    return np.array(arr)
-
-
-def window_frame_seidel(seidel: Any, azimuth_rad: Any, atol: float = 1e-9) -> np.ndarray:
-    """The five Seidel coefficients of rotated priors in the window's own axes (azimuth 0).
-
-    The pupil phase of the spot model is ``S1 rho^4 + S2 rho^3 cos(t - phi) + S3 rho^2 cos(2 (t - phi))
-    + S4 rho^2 + S5 rho cos(t - phi)`` for priors at azimuth ``phi``. Five coefficients in the window's
-    axes (``phi = 0``) express it exactly only where ``phi`` is a multiple of ``pi``: ``phi = 0 (mod 2 pi)``
-    gives ``(S1, S2, S3, S4, S5)`` and ``phi = pi (mod 2 pi)`` gives ``(S1, -S2, S3, S4, -S5)``
-    (``cos(2 (t - pi)) = cos(2 t)``). Any other azimuth needs the sine components of coma, astigmatism
-    and tilt, which a five-number condition vector does not have.
-
-    Parameters
-    ----------
-    seidel : array_like
-        ``(B, 5)`` finite Seidel coefficients in radians, in the frame at ``azimuth_rad``.
-    azimuth_rad : float or array_like or None
-        Scalar or ``(B,)`` radians (``None`` is 0).
-    atol : float
-        How far, in radians, an azimuth may lie from the nearest multiple of ``pi`` (>= 0). Snapping an
-        azimuth ``k pi + d`` to ``k pi`` changes the phase at the pupil edge by at most ``|S2 d|`` (coma),
-        ``|2 S3 d|`` (astigmatism) and ``|S5 d|`` (tilt), to first order in ``d``: a relative error of
-        ``|d|`` (``2 |d|`` for astigmatism) per coefficient. A caller whose calibration is good to 1 %
-        may pass an ``atol`` of a few ``1e-3`` rad and stay within its calibration error.
-
-    Returns
-    -------
-    numpy.ndarray
-        ``(B, 5)`` float64 window-frame coefficients.
-
-    Raises
-    ------
-    ValueError
-        Naming ``azimuth_rad`` (with the first offending entry and ``atol``) where an azimuth is farther
-        than ``atol`` from every multiple of ``pi``; naming ``seidel`` or ``atol`` for bad values.
-    """
-    s = np.asarray(seidel, dtype=np.float64)
-    if s.ndim != 2 or s.shape[1] != N_SEIDEL:
-        raise ValueError(f"seidel: shape {s.shape} must be (B, 5) (S1..S5 in radians)")
-    if not np.all(np.isfinite(s)):
-        raise ValueError("seidel: every coefficient must be finite")
-    if not (isinstance(atol, (int, float)) and np.isfinite(atol) and atol >= 0):
-        raise ValueError(f"atol: {atol!r} must be a finite number >= 0 (radians)")
-    phi = validate_azimuth(azimuth_rad, s.shape[0])
-    half_turns = np.round(phi / np.pi)
-    off = np.abs(phi - half_turns * np.pi)
-    if np.any(off > atol):
-        k = int(np.argmax(off > atol))
-        raise ValueError(
-            f"azimuth_rad: entry {k} is {float(phi[k])!r} rad, {off[k]:.3g} rad from the nearest multiple of pi "
-            f"(atol {atol:g}); five window-frame coefficients are exact only at azimuth 0 or pi (mod 2 pi)"
-        )
-    sign = np.where(half_turns % 2 == 0, 1.0, -1.0)
-    out = s.copy()
-    out[:, 1] *= sign
-    out[:, 4] *= sign
-    return out
-
-
 def check_window_size(shape: tuple[int, ...], window: int) -> None:
     """``ValueError`` naming ``windows`` when ``(..., H, W)`` is not the ``window x window`` a model renders."""
     h, w = shape[-2:]
@@ -322,6 +258,43 @@ class Estimator(abc.ABC):
     """
 
     name: ClassVar[str] = ""
+    #: What the estimator uses besides the windows (module notes): a subset of :data:`NEEDS`. Every
+    #: registered estimator declares its own; the default, nothing, is that of a plain centroid.
+    needs: ClassVar[frozenset[str]] = frozenset()
+
+    @classmethod
+    def forward_options(cls, forward_model: Any) -> dict[str, Any]:
+        """Constructor keywords for a :class:`simulator.optics.ForwardModel` (or its dictionary), from
+        :attr:`needs`: with :data:`OPTICS` the optics and numerics (``pixels_per_lambda_f_over_d``,
+        ``w0_over_r``, ``window``, ``stop``, ``numerics``), with :data:`NOISE` ``read_noise_e``, the
+        effective Gaussian noise of the windows; nothing for an estimator that models neither.
+
+        Raises
+        ------
+        NotImplementedError
+            With :data:`NOISE`, where the windows drew their read noise one by one (``read_noise_e_range``):
+            the estimator models one read noise for a whole batch.
+        """
+        from simulator.optics.forward import ForwardModel
+
+        fm = ForwardModel.from_dict(forward_model)
+        out: dict[str, Any] = {}
+        if OPTICS in cls.needs:
+            out.update(fm.optics(), numerics=fm.numerics)
+        if NOISE in cls.needs:
+            if fm.read_noise_e_range is not None:
+                raise NotImplementedError(
+                    f"{cls.name or cls.__name__}: the windows draw a read noise each (read_noise_e_range "
+                    f"{list(fm.read_noise_e_range)}); the estimator models one read noise for every window")
+            out["read_noise_e"] = float(fm.effective_read_noise_e)
+        return out
+
+    @classmethod
+    def from_forward(cls, forward_model: Any, **options: Any) -> "Estimator":
+        """The estimator for windows made by ``forward_model`` (a :class:`simulator.optics.ForwardModel` or
+        its dictionary, e.g. a data set manifest's ``config``): :meth:`forward_options`, with ``options``
+        added or replacing them."""
+        return cls(**{**cls.forward_options(forward_model), **options})
 
     def __call__(self, windows: Any, priors: Any = None, origins: Any = None, *,
                  azimuth_rad: Any = None) -> np.ndarray:
@@ -403,6 +376,9 @@ def register(name: str) -> Callable[[E], E]:
         known = _REGISTRY.get(name)
         if known is not None and f"{known.__module__}.{known.__qualname__}" != f"{cls.__module__}.{cls.__qualname__}":
             raise ValueError(f"register: name {name!r} is already taken by {known.__module__}.{known.__qualname__}")
+        needs = cls.needs
+        if not isinstance(needs, frozenset) or not needs <= NEEDS:
+            raise ValueError(f"register({name!r}): needs {needs!r} must be a frozenset of {sorted(NEEDS)}")
         cls.name = name
         _REGISTRY[name] = cls
         return cls
@@ -430,6 +406,45 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
+def _class_of(name: str) -> type[Estimator]:
+    _discover()
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"name: unknown estimator {name!r}; known: {', '.join(sorted(_REGISTRY))}") from None
+
+
+def needs_of(name: str) -> frozenset[str]:
+    """The declaration :attr:`Estimator.needs` of the estimator registered as ``name`` (nothing is built).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is unknown (the message lists the known names).
+    """
+    return _class_of(name).needs
+
+
+def build(name: str, forward_model: Any = None, **options: Any) -> Estimator:
+    """The estimator registered as ``name`` for windows made by ``forward_model``.
+
+    ``forward_model`` is a :class:`simulator.optics.ForwardModel`, its dictionary (a data set manifest's
+    ``config``) or ``None`` (the estimator's own defaults, as :func:`get`). What it contributes follows
+    the class's :attr:`Estimator.needs` alone (:meth:`Estimator.forward_options`); ``options`` add or
+    replace constructor keywords.
+
+    Raises
+    ------
+    ValueError
+        As :func:`get`, for an unknown name or an option not accepted.
+    NotImplementedError
+        Where the estimator cannot model the forward model's noise (:meth:`Estimator.forward_options`).
+    """
+    cls = _class_of(name)
+    derived = {} if forward_model is None else cls.forward_options(forward_model)
+    return get(name, **{**derived, **options})
+
+
 def get(name: str, **options: Any) -> Estimator:
     """A new estimator instance of the class registered as ``name``, built with keyword ``options``.
 
@@ -438,11 +453,7 @@ def get(name: str, **options: Any) -> Estimator:
     ValueError
         If ``name`` is unknown (the message lists the known names) or an option is not accepted.
     """
-    _discover()
-    try:
-        cls = _REGISTRY[name]
-    except KeyError:
-        raise ValueError(f"name: unknown estimator {name!r}; known: {', '.join(sorted(_REGISTRY))}") from None
+    cls = _class_of(name)
     try:
         return cls(**options)
     except TypeError as err:

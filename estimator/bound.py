@@ -172,9 +172,10 @@ def crlb(
     gain_e_per_adu : float
         Conversion gain, > 0. Accepted so a detector description passes as is; a known gain does not change
         the information about parameters in electrons (module notes), so the result does not depend on it.
-    model : simulator.optics.SpotModel or None
-        The spot model; ``None`` builds ``SpotModel(**model_kwargs)`` with the synthetic data set's defaults
-        ``pixels_per_lambda_f_over_d=1.5, w0_over_r=0.4, window=32, stop=False`` for missing keys.
+    model : simulator.optics.SpotModel or simulator.optics.ForwardModel or None
+        The spot model, or the forward model that made the windows (its :meth:`~simulator.optics.ForwardModel.spot_model`;
+        its noise is not used: the noise enters as ``background_e`` and ``read_noise_e``); ``None`` builds the
+        spot model of ``ForwardModel(**model_kwargs)``, the synthetic data set's optics for missing keys.
     azimuth_rad : float or array_like or None
         Field azimuth rotating the aberration frame (see ``SpotModel``); ``None`` is 0.
     **model_kwargs
@@ -195,6 +196,11 @@ def crlb(
         model = default_spot_model(**model_kwargs)
     elif model_kwargs:
         raise ValueError(f"model_kwargs {sorted(model_kwargs)} given together with model: pass one of them")
+    else:
+        from simulator.optics.forward import ForwardModel
+
+        if isinstance(model, ForwardModel):
+            model = model.spot_model()
     s = np.asarray(seidel, dtype=np.float64)
     if s.ndim != 2 or s.shape[1] != 5:
         raise ValueError(f"seidel: shape {s.shape} must be (B, 5) (S1..S5 in radians)")
@@ -224,16 +230,23 @@ def crlb(
     )
 
 
-DEFAULT_OPTICS: dict[str, Any] = {"pixels_per_lambda_f_over_d": 1.5, "w0_over_r": 0.4, "window": 32, "stop": False}
-"""Spot-model settings of the synthetic data set (``simulator.dataset.DatasetConfig`` defaults)."""
+def __getattr__(name: str) -> Any:
+    if name == "DEFAULT_OPTICS":
+        from simulator.optics.forward import ForwardModel
+
+        return ForwardModel().optics()
+    raise AttributeError(f"module 'estimator.bound' has no attribute {name!r}")
 
 
 def default_spot_model(**model_kwargs: Any) -> Any:
-    """``SpotModel`` with :data:`DEFAULT_OPTICS` for the keys not given (imports the optics on call)."""
-    from simulator.optics import SpotModel
+    """The spot model of ``ForwardModel(**model_kwargs)``: the synthetic data set's optics and numerics for
+    the keys not given (``DEFAULT_OPTICS``, imports the optics on call)."""
+    from simulator.optics.forward import OPTICS_KEYS, ForwardModel
 
-    unknown = set(model_kwargs) - {*DEFAULT_OPTICS, "numerics"}
+    allowed = {*OPTICS_KEYS, "numerics"}
+    unknown = set(model_kwargs) - allowed
     if unknown:
-        raise ValueError(f"model_kwargs: unknown SpotModel arguments {sorted(unknown)}; allowed: "
-                         f"{sorted({*DEFAULT_OPTICS, 'numerics'})}")
-    return SpotModel(**{**DEFAULT_OPTICS, **model_kwargs})
+        raise ValueError(f"model_kwargs: unknown SpotModel arguments {sorted(unknown)}; allowed: {sorted(allowed)}")
+    if model_kwargs.get("numerics") is None:
+        model_kwargs.pop("numerics", None)
+    return ForwardModel(**model_kwargs).spot_model()

@@ -12,7 +12,6 @@ side maximum of the likelihood).
 """
 from __future__ import annotations
 
-import json
 import os
 import platform
 import time
@@ -24,6 +23,7 @@ import numpy as np
 from estimator.base import Flag
 from estimator.bound import crlb
 from estimator.mle import MaximumLikelihood
+from simulator.io.atomic import atomic_write_json, atomic_write_text
 
 __all__ = ["perturb_priors", "bin_report", "evaluate_mle_vs_crlb", "write_report", "format_markdown"]
 
@@ -201,10 +201,10 @@ def format_markdown(report: dict) -> str:
 
 
 def write_report(report: dict, stem: str | os.PathLike) -> tuple[Path, Path]:
-    """Write ``stem.json`` and ``stem.md``; return both paths."""
+    """Write ``stem.json`` and ``stem.md`` (atomically); return both paths."""
     stem = Path(stem)
     stem.parent.mkdir(parents=True, exist_ok=True)
     js, md = stem.with_suffix(".json"), stem.with_suffix(".md")
-    js.write_text(json.dumps(report, indent=2, sort_keys=True) + "\n")
-    md.write_text(format_markdown(report))
+    atomic_write_json(js, report, indent=2, sort_keys=True)
+    atomic_write_text(md, format_markdown(report))
     return js, md

@@ -9,6 +9,7 @@ Everything is vectorized over the batch.
 from __future__ import annotations
 
 import dataclasses
+from typing import ClassVar
 
 import numpy as np
 
@@ -125,6 +126,8 @@ class CenterOfGravity(Estimator):
     a pixel-integrated Gaussian of sigma s the pixelation error is of order ``exp(-2 pi^2 s^2)`` px.
     """
 
+    needs: ClassVar[frozenset[str]] = frozenset()  # the windows alone
+
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
         xy, flags = weighted_centroid(windows)
         return _flat_at_centre(windows, xy, flags)
@@ -146,6 +149,8 @@ class ThresholdedCoG(Estimator):
     threshold : float or None
         Absolute threshold in pixel units; when given it replaces the peak fraction rule.
     """
+
+    needs: ClassVar[frozenset[str]] = frozenset()  # the windows alone
 
     fraction: float = 0.1
     threshold: float | None = None
@@ -182,6 +187,8 @@ class AdaptiveThresholdCoG(Estimator):
         Width of the border frame in pixels (default 2).
     """
 
+    needs: ClassVar[frozenset[str]] = frozenset()  # the windows alone
+
     k_sigma: float = 3.0
     border: int = 2
 
@@ -215,6 +222,8 @@ class IntensityWeightedCoG(Estimator):
     border : int
         Width of the border frame in pixels (default 2).
     """
+
+    needs: ClassVar[frozenset[str]] = frozenset()  # the windows alone
 
     power: float = 2.0
     border: int = 2

@@ -69,10 +69,24 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, Flag, check_window_size, register, validate_azimuth, validate_inputs
+from estimator.base import (
+    AZIMUTH,
+    OPTICS,
+    PRIORS,
+    Estimate,
+    Estimator,
+    Flag,
+    check_window_size,
+    register,
+    validate_azimuth,
+    validate_inputs,
+)
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
 from estimator.gfit import GaussianFit, gaussian_profile
 from estimator.windowed import WindowedCentroid
+from simulator.optics.forward import ForwardModel
+
+_DATASET = ForwardModel()  # the synthetic data set's optics: the defaults below
 
 __all__ = [
     "CACHE_TABLES",
@@ -194,16 +208,18 @@ class ModelCorrected(Estimator):
     """A base estimator minus the bias the spot model predicts at the prior (module notes).
 
     Subclasses name their base estimator in :attr:`base`. ``priors`` are required; ``azimuth_rad`` is
-    the azimuth of their aberration frame (as for ``mle``). The optics must be those of the windows: for
-    the synthetic data set :meth:`from_dataset_config`, for a bench :meth:`from_optics`.
+    the azimuth of their aberration frame (as for ``mle``). The optics must be those of the windows:
+    :meth:`from_forward` with their :class:`simulator.optics.ForwardModel` (for the synthetic data set
+    :meth:`from_dataset_config`). It declares :attr:`needs` priors, azimuth and optics, not the noise:
+    the noise level comes from each window's border.
 
     Parameters
     ----------
     passes : int
         Fixed-point passes, 0 to 10 (0: the base estimator alone; default 2).
     pixels_per_lambda_f_over_d, w0_over_r, window, stop
-        :class:`simulator.optics.SpotModel` optics (data set defaults 1.5, 0.4, 32, False). Windows of
-        another size are rejected.
+        :class:`simulator.optics.SpotModel` optics (defaults: the data set's, ``ForwardModel()``). Windows
+        of another size are rejected.
     numerics : simulator.optics.Numerics or None
         Spot-model numerics (``None``: ``Numerics()``, the data set's) before ``pupil_samples`` and
         ``alias_tolerance`` apply.
@@ -246,12 +262,13 @@ class ModelCorrected(Estimator):
     """
 
     base: ClassVar[str] = ""
+    needs: ClassVar[frozenset[str]] = frozenset({PRIORS, AZIMUTH, OPTICS})
 
     passes: int = 2
-    pixels_per_lambda_f_over_d: float = 1.5
-    w0_over_r: float = 0.4
-    window: int = 32
-    stop: bool = False
+    pixels_per_lambda_f_over_d: float = _DATASET.pixels_per_lambda_f_over_d
+    w0_over_r: float = _DATASET.w0_over_r
+    window: int = _DATASET.window
+    stop: bool = _DATASET.stop
     numerics: Any = None
     pupil_samples: int | None = 64
     alias_tolerance: float = 1e-3
@@ -307,20 +324,15 @@ class ModelCorrected(Estimator):
     @classmethod
     def from_dataset_config(cls, config: dict, **options: Any) -> "ModelCorrected":
         """The estimator for a data set's manifest ``config`` (its optics and numerics; the correction's
-        own ``pupil_samples`` unless given)."""
-        from simulator.optics import Numerics
-
-        return cls(**{"pixels_per_lambda_f_over_d": float(config["pixels_per_lambda_f_over_d"]),
-                      "w0_over_r": float(config["w0_over_r"]), "window": int(config["window"]),
-                      "stop": bool(config["stop"]), "numerics": Numerics(**config["numerics"]), **options})
+        own ``pupil_samples`` unless given): :meth:`from_forward` of ``ForwardModel.from_dict(config)``."""
+        return cls.from_forward(ForwardModel.from_dict(config), **options)
 
     @classmethod
     def from_optics(cls, optics: Any, **options: Any) -> "ModelCorrected":
-        """The estimator for a bench's :class:`estimator.spacing.roster.Optics` (its spot-model sampling;
-        the read noise is not needed: the noise level comes from each window's border)."""
-        return cls(**{"pixels_per_lambda_f_over_d": float(optics.pixels_per_lambda_f_over_d),
-                      "w0_over_r": float(optics.w0_over_r), "window": int(optics.window),
-                      "stop": bool(optics.stop), **options})
+        """The estimator for a bench's optics (:class:`estimator.spacing.roster.Optics`, a
+        :class:`simulator.optics.ForwardModel`): :meth:`from_forward`, its spot-model sampling (the read
+        noise is not needed: the noise level comes from each window's border)."""
+        return cls.from_forward(optics, **options)
 
     @property
     def base_estimator(self) -> Estimator:

@@ -43,6 +43,7 @@ Writes ``model-corrected.json``, ``.md`` and ``.png`` (default into ``docs/bench
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
 import time
@@ -66,6 +67,8 @@ REGIMES: dict[str, dict[str, Any]] = {
 
 GAMMAS: tuple[float, ...] = (0.05, 0.1, 0.2)
 STEM = "model-corrected"
+
+_LOG = logging.getLogger(__name__)
 
 
 def make_regime(name: str, n: int, seed: int) -> tuple[Any, dict[str, np.ndarray]]:
@@ -258,8 +261,10 @@ def _speed(config: Any, data: dict, frames: int, rng: np.random.Generator) -> di
 
 def run_study(n: int = 200, seed: int = 20_240_614, max_passes: int = 4, diag_spots: int = 40, diag_draws: int = 50,
               sequence_frames: int = 2000, regimes: Sequence[str] = ("bench", "dataset"), mle: bool = True,
-              log: Any = print) -> dict[str, Any]:
-    """The whole study (module notes); JSON-serialisable."""
+              log: Any = None) -> dict[str, Any]:
+    """The whole study (module notes); JSON-serialisable.  ``log`` takes each progress line (default: this
+    module's logger, at INFO)."""
+    log = _LOG.info if log is None else log
     import drjit
 
     from simulator.machine import machine_info
@@ -402,8 +407,11 @@ def _targets(result: dict[str, Any]) -> list[tuple[str, str, bool]]:
 
 
 def write_figure(result: dict[str, Any], path: str | os.PathLike) -> Path:
-    """RMSE / CRLB against passes (both rules) and against the prior perturbation, one row per regime."""
+    """RMSE / CRLB against passes (both rules) and against the prior perturbation, one row per regime
+    (written atomically)."""
     import matplotlib
+
+    from simulator.io.atomic import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -440,13 +448,13 @@ def write_figure(result: dict[str, Any], path: str | os.PathLike) -> Path:
     fig.tight_layout()
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return path
 
 
 def write_report(result: dict[str, Any], out_dir: str | os.PathLike, command: str = "") -> tuple[Path, Path, Path]:
-    """Write ``model-corrected.{json,md,png}`` into ``out_dir``; return their paths."""
+    """Write ``model-corrected.{json,md,png}`` into ``out_dir`` (atomically); return their paths."""
     from simulator.io.atomic import write_json_and_markdown
 
     result = dict(result, command=command)
@@ -473,7 +481,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     command = shlex.join(["python", "scripts/bench_model_corrected.py", *(sys.argv[1:] if argv is None else argv)])
     result = run_study(args.n, args.seed, args.max_passes, args.diag_spots, args.diag_draws, args.frames,
-                       tuple(args.regimes), not args.no_mle)
+                       tuple(args.regimes), not args.no_mle, log=print)
     paths = write_report(result, args.out, command)
     print(markdown_report(result, command))
     print("wrote " + ", ".join(str(p) for p in paths))

@@ -13,7 +13,7 @@ normal matrix follows from ``H + W``-long dot products: one iteration costs ``O(
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 from scipy.special import ndtr
@@ -110,6 +110,8 @@ class GaussianFit(Estimator):
     chunk : int
         Spots processed together (bounds memory to about ``10 chunk H W`` float64; default 2048).
     """
+
+    needs: ClassVar[frozenset[str]] = frozenset()  # the windows alone
 
     shape: Literal["elliptical", "circular"] = "elliptical"
     max_iter: int = 50

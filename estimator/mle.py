@@ -45,11 +45,15 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
 from estimator.base import (
+    AZIMUTH,
+    NOISE,
+    OPTICS,
+    PRIORS,
     Estimate,
     Estimator,
     Flag,
@@ -62,6 +66,9 @@ from estimator.base import (
 from estimator.bound import covariance_from_fisher
 from estimator.forward import FullForward, ShiftForward
 from estimator.lm import ABANDONED, MAX_ITER, LMSettings, levenberg_marquardt
+from simulator.optics.forward import ForwardModel
+
+_DATASET = ForwardModel()  # the synthetic data set's optics and noise: the defaults below
 
 __all__ = ["MaximumLikelihood", "MLEFit", "border_background", "without_signal", "FORWARD_MODELS"]
 
@@ -151,17 +158,21 @@ class MaximumLikelihood(Estimator):
     interface's keyword, passed on to the spot model; ``None`` is azimuth 0: ``t = 0`` along the window's
     +x axis, as in the data set). Priors of a field-dependent calibration must come with their azimuth,
     or the model renders coma and astigmatism along the wrong direction. The optics and the noise must be those that made
-    the windows: for the synthetic data set, its manifest ``config`` (:meth:`from_dataset_config`).
+    the windows: :meth:`from_forward` with their :class:`simulator.optics.ForwardModel` (for the synthetic
+    data set its manifest ``config``, :meth:`from_dataset_config`).
+
+    It declares :attr:`needs` priors, azimuth, optics and noise: :meth:`from_forward` sets the optics,
+    the numerics and ``read_noise_e`` (the effective Gaussian noise) from the forward model.
 
     Parameters
     ----------
     pixels_per_lambda_f_over_d, w0_over_r, window, stop
-        :class:`simulator.optics.SpotModel` optics (data set defaults 1.5, 0.4, 32, False). Windows of
-        another size are rejected.
+        :class:`simulator.optics.SpotModel` optics (defaults: the data set's, ``ForwardModel()``). Windows
+        of another size are rejected.
     numerics : simulator.optics.Numerics or None
         Spot-model numerics (``None``: the default ``Numerics()``, the data set's).
     read_noise_e : float
-        Read noise sigma_r in e- rms, >= 0 (data set: 3).
+        Read noise sigma_r in e- rms, >= 0 (default: the data set's, ``ForwardModel().read_noise_e``).
     gain_e_per_adu : float
         Conversion gain, > 0 (data set windows are e-: 1).
     max_iter : int
@@ -205,12 +216,14 @@ class MaximumLikelihood(Estimator):
         check (the priors are still checked at the window centre).
     """
 
-    pixels_per_lambda_f_over_d: float = 1.5
-    w0_over_r: float = 0.4
-    window: int = 32
-    stop: bool = False
+    needs: ClassVar[frozenset[str]] = frozenset({PRIORS, AZIMUTH, OPTICS, NOISE})
+
+    pixels_per_lambda_f_over_d: float = _DATASET.pixels_per_lambda_f_over_d
+    w0_over_r: float = _DATASET.w0_over_r
+    window: int = _DATASET.window
+    stop: bool = _DATASET.stop
     numerics: Any = None
-    read_noise_e: float = 3.0
+    read_noise_e: float = _DATASET.read_noise_e
     gain_e_per_adu: float = 1.0
     max_iter: int = 40
     xtol_px: float = 1e-5
@@ -249,36 +262,19 @@ class MaximumLikelihood(Estimator):
 
     @classmethod
     def from_dataset_config(cls, config: dict, **options: Any) -> "MaximumLikelihood":
-        """The estimator matching a data set's manifest ``config`` (optics, numerics, read noise), gain 1.
+        """The estimator matching a data set's manifest ``config`` (optics, numerics, read noise), gain 1:
+        :meth:`from_forward` of ``ForwardModel.from_dict(config)``.
 
         With an ADC (``adc``) the read noise is the effective ``sqrt(sigma_r^2 + g^2 / 12)``. A set that
         draws a read noise per spot (``read_noise_e_range``) raises ``NotImplementedError``: the fit
         models one read noise for every window of a batch."""
-        from simulator.dataset.config import effective_read_noise
-        from simulator.optics import Numerics
-
-        if config.get("read_noise_e_range") is not None:
-            raise NotImplementedError(
-                f"{cls.name}: the data set draws a read noise per spot (read_noise_e_range "
-                f"{config['read_noise_e_range']}); the fit models one read noise for every window")
-        adc = None if config.get("adc") is None else tuple(config["adc"])
-        return cls(
-            pixels_per_lambda_f_over_d=float(config["pixels_per_lambda_f_over_d"]),
-            w0_over_r=float(config["w0_over_r"]),
-            window=int(config["window"]),
-            stop=bool(config["stop"]),
-            numerics=Numerics(**config["numerics"]),
-            read_noise_e=float(effective_read_noise(float(config["read_noise_e"]), adc)),
-            **options,
-        )
+        return cls.from_forward(ForwardModel.from_dict(config), **options)
 
     @classmethod
     def from_optics(cls, optics: Any, **options: Any) -> "MaximumLikelihood":
-        """The estimator for a bench's :class:`estimator.spacing.roster.Optics`: its spot-model sampling
-        and effective read noise (``options`` replace any of them)."""
-        return cls(**{"pixels_per_lambda_f_over_d": float(optics.pixels_per_lambda_f_over_d),
-                      "w0_over_r": float(optics.w0_over_r), "window": int(optics.window), "stop": bool(optics.stop),
-                      "read_noise_e": float(optics.read_noise_e), **options})
+        """The estimator for a bench's optics (:class:`estimator.spacing.roster.Optics`, a
+        :class:`simulator.optics.ForwardModel`): :meth:`from_forward` (``options`` replace any keyword)."""
+        return cls.from_forward(optics, **options)
 
     @property
     def model(self) -> Any:

@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -77,6 +77,8 @@ class WindowedCentroid(Estimator):
     border : int
         Border width in pixels for the background median (default 2).
     """
+
+    needs: ClassVar[frozenset[str]] = frozenset()  # the windows alone
 
     tol_px: float = 2e-4
     max_iter: int = 16

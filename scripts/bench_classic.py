@@ -2,7 +2,7 @@
 32 x 32 Gaussian windows, and the GFit fallback rate versus photons, with the machine it ran on.
 
 Writes ``classic-estimators.{json,md}`` (default into ``docs/benchmarks``); the logic lives in
-:mod:`estimator.classic_benchmark`. numpy runs with one BLAS thread unless ``OPENBLAS_NUM_THREADS`` /
+:mod:`benchmarks.classic`. numpy runs with one BLAS thread unless ``OPENBLAS_NUM_THREADS`` /
 ``OMP_NUM_THREADS`` are set.
 
 Usage::
@@ -20,7 +20,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from estimator.classic_benchmark import main  # noqa: E402
+from benchmarks.classic import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -2,7 +2,7 @@
 and 12-bit ADC counts) with ZIP, PIZ and no compression, median of 5, and the machine it ran on.
 
 Writes ``exr-io.{json,md}`` (default into ``docs/benchmarks``); the logic lives in
-:mod:`simulator.io.benchmark`.
+:mod:`benchmarks.exr_io`.
 
 Usage::
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from simulator.io.benchmark import main  # noqa: E402
+from benchmarks.exr_io import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

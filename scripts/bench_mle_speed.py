@@ -22,10 +22,8 @@ after) goes into the JSON and the table's header, since every rate depends on wh
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -33,9 +31,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from benchmarks.harness import Timer, load_average, machine_record, write_report  # noqa: E402
 from estimator.bound import crlb  # noqa: E402
 from estimator.classic import AdaptiveThresholdCoG  # noqa: E402
-from estimator.evaluate.timing import machine_info  # noqa: E402
 from estimator.gfit import GaussianFit, gaussian_profile  # noqa: E402
 from estimator.mle import MaximumLikelihood  # noqa: E402
 from simulator.detector.snr import peak_fraction_of, photons_for_snr  # noqa: E402
@@ -98,9 +96,9 @@ def run_mle(options: dict, spots: dict) -> dict:
     est = MaximumLikelihood(**options)
     w, s, a = spots["windows"], spots["seidel"], spots["azimuth"]
     est.fit(w, s, azimuth_rad=a)  # warm-up on the same batch: Dr.Jit compiles per batch size
-    t0 = time.perf_counter()
-    fit = est.fit(w, s, azimuth_rad=a)
-    seconds = time.perf_counter() - t0
+    with Timer() as clock:
+        fit = est.fit(w, s, azimuth_rad=a)
+    seconds = clock.wall_s
     sigma = np.sqrt(np.stack([fit.covariance[:, 0, 0], fit.covariance[:, 1, 1]], axis=1))
     out = summarise(fit.theta[:, :2], sigma, fit.flags, spots, seconds)
     out["mean_iterations"] = float(fit.iterations.mean())
@@ -114,7 +112,7 @@ def gaussian_peer(windows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
     from scipy.optimize import least_squares
 
     n, h, w = windows.shape
-    t0 = time.perf_counter()
+    clock = Timer().start()
     start = AdaptiveThresholdCoG()._estimate_local(windows, None)
     p0 = GaussianFit()._initial(windows, start.xy)
     xy, sigma, flags = start.xy.copy(), np.full((n, 2), np.inf), start.flags.copy()
@@ -148,7 +146,7 @@ def gaussian_peer(windows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarr
         with np.errstate(invalid="ignore", divide="ignore"):
             cov = np.linalg.pinv(j.T @ j) * cost / max(h * w - 6, 1)
         sigma[k] = np.sqrt(np.abs(np.diagonal(cov)[:2]))
-    return xy, sigma, flags, time.perf_counter() - t0
+    return xy, sigma, flags, clock.stop().wall_s
 
 
 def run_peer(spots: dict, n_peer: int) -> dict:
@@ -156,10 +154,10 @@ def run_peer(spots: dict, n_peer: int) -> dict:
     gaussian_peer(sub["windows"][:4])
     xy, sigma, flags, seconds = gaussian_peer(sub["windows"])
     out = summarise(xy, sigma, flags, sub, seconds)
-    t0 = time.perf_counter()
-    est = GaussianFit()
-    res = est.estimate(sub["windows"])
-    out["batched_gfit_fits_per_s"] = n_peer / (time.perf_counter() - t0)
+    with Timer() as clock:
+        est = GaussianFit()
+        res = est.estimate(sub["windows"])
+    out["batched_gfit_fits_per_s"] = n_peer / clock.wall_s
     out["batched_gfit_max_diff_px"] = float(np.nanmax(np.abs(np.where(
         (res.flags == 0)[:, None] & (flags == 0)[:, None], res.xy - xy, 0.0))))
     return out
@@ -186,7 +184,8 @@ def format_markdown(report: dict) -> str:
     return "\n".join(lines)
 
 
-def plot(report: dict, path: Path) -> None:
+def plot(report: dict):
+    """The figure: worst RMSE / CRLB against the time per fit of each configuration."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -203,8 +202,7 @@ def plot(report: dict, path: Path) -> None:
     ax.set_ylabel("worst RMSE / CRLB over SNR bins")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -219,21 +217,19 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [c for c in names if c not in CONFIGS]
     if unknown:
         ap.error(f"unknown configurations {unknown}; known: {list(CONFIGS)}")
-    machine = machine_info()
+    machine = machine_record(libraries=("drjit", "torch"))
     spots = make_spots(args.n, args.seed)
-    report = {"n": args.n, "seed": args.seed, "machine": machine, "load_before": machine.get("load_average"),
+    report = {"n": args.n, "seed": args.seed, "machine": machine, "load_before": machine["load_average_1_5_15"],
               "configs": {}}
     for name in names:
         report["configs"][name] = run_mle(CONFIGS[name], spots)
         print(f"{name}: {report['configs'][name]['fits_per_s']:.1f} fits/s", flush=True)
     if args.peer_n > 0:
         report["configs"]["scipy least_squares Gaussian"] = run_peer(spots, min(args.peer_n, args.n))
-    report["load_after"] = machine_info().get("load_average")
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".json").write_text(json.dumps(report, indent=1, default=str))
-    out.with_suffix(".md").write_text(format_markdown(report))
-    plot(report, out.with_suffix(".png"))
+    report["load_after"] = load_average()
+    out = Path(args.out).with_suffix("")
+    write_report(out.parent, out.name, report, format_markdown(report), figures={f"{out.name}.png": plot(report)},
+                 indent=1, default=str)
     print(format_markdown(report))
     return 0
 

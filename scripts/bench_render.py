@@ -2,7 +2,7 @@
 frames per second of campaigns with 1 and 2 workers, and the paper sequence's extrapolated total time.
 
 Writes ``render-speed.{json,md}`` (default into ``docs/benchmarks``); the logic lives in
-:mod:`simulator.render.benchmark`.
+:mod:`benchmarks.render`.
 
 Usage::
 
@@ -14,7 +14,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from simulator.render.benchmark import main  # noqa: E402
+from benchmarks.render import main  # noqa: E402
 
 if __name__ == "__main__":
     sys.exit(main())

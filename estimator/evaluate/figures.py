@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from simulator.io.atomic import save_figure
+
 __all__ = ["pareto_plot", "kde_panels", "cdf_plot", "snr_plot", "write_figures", "CDF_THRESHOLD_PX"]
 
 CDF_THRESHOLD_PX = 0.05
@@ -60,7 +62,7 @@ def pareto_plot(report: dict, path: str | Path) -> Path:
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="center left", bbox_to_anchor=(1.01, 0.5), fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return Path(path)
 
@@ -102,7 +104,7 @@ def kde_panels(errors: dict[str, np.ndarray], path: str | Path, rng: np.random.G
         ax.axis("off")
     fig.suptitle("2-D error density (Gaussian KDE), common axes", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)
 
@@ -125,7 +127,7 @@ def cdf_plot(errors: dict[str, np.ndarray], path: str | Path, threshold_px: floa
     ax.legend(fontsize=8, loc="upper left")
     ax.set_title("Error CDF")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return Path(path)
 
@@ -155,7 +157,7 @@ def snr_plot(report: dict, path: str | Path) -> Path:
     a1.legend(fontsize=8)
     fig.suptitle("Accuracy per SNR bin against the Cramer-Rao bound")
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return Path(path)
 

@@ -8,11 +8,12 @@ numbers the paper reports (:data:`PAPER_REFERENCE`), which this project does not
 """
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
 from typing import Any
+
+from simulator.io.atomic import atomic_write_json, atomic_write_text
 
 __all__ = ["PAPER_REFERENCE", "write_json", "format_markdown", "write_markdown"]
 
@@ -29,13 +30,11 @@ from ``aberration-conditioned-centroiding`` (the paper), not results of this pro
 
 
 def write_json(report: dict, path: str | os.PathLike) -> Path:
-    """Write ``report`` as indented JSON (NaN and inf are not valid JSON: the report holds ``null``)."""
+    """Write ``report`` as indented JSON, atomically (:mod:`simulator.io.atomic`); NaN and inf are not valid
+    JSON: the report holds ``null``."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(report, indent=2, allow_nan=False) + "\n")
-    os.replace(tmp, path)
-    return path
+    return atomic_write_json(path, report, indent=2, allow_nan=False)
 
 
 def _f(value: Any, digits: int = 4) -> str:
@@ -212,8 +211,7 @@ def format_markdown(report: dict, figures: list[str] | None = None) -> str:
 
 
 def write_markdown(report: dict, path: str | os.PathLike, figures: list[str] | None = None) -> Path:
-    """Write :func:`format_markdown` to ``path``."""
+    """Write :func:`format_markdown` to ``path`` (atomically)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(format_markdown(report, figures))
-    return path
+    return atomic_write_text(path, format_markdown(report, figures))

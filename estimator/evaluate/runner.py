@@ -2,15 +2,17 @@
 
 Steps of :func:`evaluate` (one fixed order):
 
-1. Load the split (quick mode: a seeded subset) and the manifest; its ``config`` gives the spot model,
-   numerics and noise for the bound and for estimators that model the optics (``mle``).
+1. Load the split (quick mode: a seeded subset) and the manifest; its ``config`` is the
+   :class:`simulator.optics.ForwardModel` (spot model, numerics and noise) of the bound and of the
+   estimators that declare they model the optics or the noise (``Estimator.needs``: ``mle``, ``*-mc``).
 2. The Cramer-Rao bound of every spot at its truth, true Seidel vector, signal, background and read noise
    (:func:`estimator.bound.crlb` with the data set's own ``SpotModel``).
 3. Every available estimator (``net*`` without a checkpoint is skipped with a note) localizes every spot
    with the true Seidel vectors as priors, timed batched after a warm-up and one spot at a time; errors
    against the truth give the overall and per-SNR-bin statistics (:mod:`estimator.evaluate.metrics`) and
    the flag counts. Every spot counts, flagged or not: an estimator answers for all of them.
-4. Prior sensitivity for the estimators that use priors (:data:`PRIOR_USERS`): perturbed priors
+4. Prior sensitivity for the estimators that declare they use priors (``PRIORS`` in ``Estimator.needs``,
+   :func:`prior_users`): perturbed priors
    ``S_i (1 + gamma eps)`` (paper eq. 8, ``estimator.bound_eval.perturb_priors``) and the zero prior, on a
    seeded subset; the bound stays the one at the true Seidel vector.
 5. The 18 composite aberration conditions (:mod:`estimator.evaluate.conditions`), rendered afresh.
@@ -30,14 +32,28 @@ from typing import Any
 
 import numpy as np
 
+from estimator.base import PRIORS
 from estimator.evaluate import metrics
 from estimator.evaluate.timing import machine_info, set_threads, single_spot_rate, timed_estimate
 
-__all__ = ["ABLATION", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "PRIOR_USERS", "GAMMAS",
-           "ablation", "build_estimators", "evaluate"]
+__all__ = ["ABLATION", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "GAMMAS", "ablation",
+           "build_estimators", "evaluate", "prior_users"]
 
-PRIOR_USERS: tuple[str, ...] = ("mle", "net", "net-paper", "atcog-mc", "windowed-mc", "gfit-mc")
-"""Estimators whose answer depends on the Seidel prior (``net-notoken`` ignores it by construction)."""
+
+def prior_users() -> tuple[str, ...]:
+    """Registered estimators whose answer depends on the Seidel prior: those whose class declares
+    ``PRIORS`` in ``Estimator.needs`` (``net-notoken`` ignores it by construction). Also readable as the
+    module attribute ``PRIOR_USERS``."""
+    import estimator
+
+    return tuple(n for n in estimator.names() if PRIORS in estimator.needs_of(n))
+
+
+def __getattr__(name: str) -> Any:
+    if name == "PRIOR_USERS":  # computed on access: it imports every provider module
+        return prior_users()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
 
 PRIOR_REFERENCES: tuple[str, ...] = ("net-notoken",)
 """Estimators run through the prior-sensitivity table as references although they take no prior: the
@@ -137,13 +153,15 @@ class EvaluationResult:
     sigma_xy: np.ndarray
 
 
-def build_estimators(names: list[str] | tuple[str, ...] | None, config: dict, options: dict | None = None
+def build_estimators(names: list[str] | tuple[str, ...] | None, config: Any, options: dict | None = None
                      ) -> tuple[dict[str, Any], dict[str, str]]:
     """Construct the estimators to run.
 
-    An estimator class with a ``from_dataset_config(config, **options)`` constructor (``mle``, ``*-mc``) is built
-    from the manifest's ``config`` so it models the same optics and noise as the data; others from
-    ``estimator.get(name, **options)``. A missing checkpoint (``FileNotFoundError``) skips that estimator.
+    Every estimator is built by :func:`estimator.build` for the forward model of the manifest's ``config``
+    (a dictionary, or a :class:`simulator.optics.ForwardModel`): from its class's declaration ``needs``,
+    one that models the optics or the noise (``mle``, ``*-mc``) gets the data's own, the others their
+    defaults; ``options`` add or replace keywords. A missing checkpoint (``FileNotFoundError``) skips that
+    estimator, and so does a noise the estimator cannot model (``NotImplementedError``).
 
     Returns
     -------
@@ -173,18 +191,9 @@ def build_estimators(names: list[str] | tuple[str, ...] | None, config: dict, op
     for name in chosen:
         opts = dict(options.get(name, {}))
         try:
-            est = estimator.get(name, **opts)
-        except FileNotFoundError as err:
+            built[name] = estimator.build(name, config, **opts)
+        except (FileNotFoundError, NotImplementedError) as err:  # no checkpoint; a noise it cannot model
             skipped[name] = str(err)
-            continue
-        factory = getattr(type(est), "from_dataset_config", None)
-        if factory is not None:
-            try:
-                est = factory(config, **opts)
-            except NotImplementedError as err:  # the estimator cannot model this data set's noise
-                skipped[name] = str(err)
-                continue
-        built[name] = est
     return built, skipped
 
 
@@ -392,7 +401,7 @@ def _jsonable(value: Any) -> Any:
 def _prior_sensitivity(ests: dict, data: dict, sigma_xy: np.ndarray, settings: EvaluationSettings,
                        perturb_priors: Callable, log: Callable[[str], None],
                        edges: tuple[float, ...] = metrics.SNR_EDGES_DB) -> dict[str, Any]:
-    users = [name for name in ests if name in PRIOR_USERS]
+    users = [name for name in ests if PRIORS in getattr(type(ests[name]), "needs", frozenset())]
     if users:
         users += [name for name in ests if name in PRIOR_REFERENCES]
     if not users:

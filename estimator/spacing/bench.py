@@ -1,11 +1,12 @@
 """Spacing invariance end to end on the rendered wedge bench (paper Section 4).
 
-Per frame a campaign folder's manifest records (``doublespot render``), checked against its recorded sha256
-as it is read (:func:`simulator.campaign.verified.read_recorded_frame`; a bad frame is an error, or is left
-out and counted with ``skip_bad_frames``): :func:`simulator.io.read_frame` ->
-:func:`simulator.detection.frame_to_electrons` -> :func:`simulator.detection.detect_spots` (the scene's
-parameters, in e-) -> the front and rear windows -> priors -> every estimator -> the spacing, compared with
-the truth of the frame's EXR header (the paraxial points of its ``front`` and ``rear`` spots).
+Per frame a campaign folder's manifest records (``doublespot render``), through the bench pipeline shared
+with ``doublespot dataset-from-campaign`` (:mod:`simulator.campaign.pipeline`): the file checked against its
+recorded sha256 as it is read (a bad frame is an error, or is left out and counted with
+``skip_bad_frames``) -> :func:`simulator.detection.frame_to_electrons` ->
+:func:`simulator.detection.detect_spots` (the scene's parameters, in e-) -> the front and rear windows ->
+priors -> every estimator -> the spacing, compared with the truth of the frame's EXR header (the paraxial
+points of its ``front`` and ``rear`` spots).
 
 Priors:
 
@@ -76,13 +77,13 @@ def find_scene(folder: str | Path, scene_path: str | Path | None = None, overrid
         ``--set`` overrides that reproduce it); naming ``--scene`` when ``scenes_dir/<scene_name>.toml``
         does not exist (a relative ``scenes_dir`` is taken from the current folder).
     """
-    from simulator.campaign.verified import recorded_frames, scene_file_of
+    from simulator.campaign.model import Campaign
     from simulator.scene import load_scene
 
     folder = Path(folder)
-    campaign, frames = recorded_frames(folder, "SCENE_OR_DIR")
+    campaign = Campaign.open(folder, "SCENE_OR_DIR")
     if scene_path is None:
-        scene_path = scene_file_of(folder, frames[0][1], scenes_dir, "SCENE_OR_DIR")
+        scene_path = campaign.scene_file(scenes_dir, "SCENE_OR_DIR")
     scene = load_scene(scene_path, overrides)
     if scene.scene_hash != campaign.identity.scene_hash:
         raise ValueError(
@@ -117,57 +118,51 @@ def collect_frames(folder: str | Path, scene: Any, rng: np.random.Generator, rel
                    exact_priors: bool = False, max_frames: int | None = None,
                    skip_bad_frames: bool = False) -> BenchFrames:
     """Detect, cut and attach priors for the frames ``manifest.json`` of ``folder`` records (by index; the
-    first ``max_frames`` only when given), each checked against its recorded sha256 as it is read
-    (:func:`simulator.campaign.verified.read_recorded_frame`). A missing or changed frame raises naming
-    it; with ``skip_bad_frames`` it is left out and listed in ``bad_frames``."""
-    from simulator.campaign.verified import BadFrameError, read_recorded_frame, recorded_frames
-    from simulator.detection import calibration_priors, detect_spots, frame_to_electrons, params_from_scene
+    first ``max_frames`` only when given), each checked against its recorded sha256 as it is read: the
+    bench pipeline :func:`simulator.campaign.pipeline.bench_frames`, windows around the detected
+    positions. A missing or changed frame raises naming it; with ``skip_bad_frames`` it is left out and
+    listed in ``bad_frames``."""
+    from simulator.campaign.model import Campaign
+    from simulator.campaign.pipeline import bench_frames
+    from simulator.detection import calibration_priors
 
     if not isinstance(rng, np.random.Generator):
         raise ValueError(f"rng: {rng!r} must be a numpy.random.Generator")
     if not (math.isfinite(relative_error) and 0 <= relative_error <= 1):
         raise ValueError(f"relative_error: {relative_error!r} must be in [0, 1]")
-    _, files = recorded_frames(folder, "SCENE_OR_DIR")
+    campaign = Campaign.open(folder, "SCENE_OR_DIR")
+    files = campaign.frames
     if max_frames is not None:
         files = files[:max_frames]
     bad: list[str] = []
-    params = params_from_scene(scene, "e")
     keys = ("windows", "origins", "priors", "azimuth", "truth", "truth_seidel", "truth_azimuth", "power", "index")
     acc: dict[str, list] = {k: [] for k in keys}
     missed = 0
     name = scene.scene.name
-    for _, file, digest in files:
-        try:
-            adu, truth = read_recorded_frame(folder, file, digest)
-        except BadFrameError as error:
-            if not skip_bad_frames:
-                raise BadFrameError(f"SCENE_OR_DIR: {error} (--skip-bad-frames leaves such frames out and counts "
-                                    "them)", error.path) from None
-            bad.append(file)
+    for frame in bench_frames(campaign, scene, frames=files, skip_bad_frames=skip_bad_frames, argument="SCENE_OR_DIR",
+                              note="--skip-bad-frames leaves such frames out and counts them"):
+        if frame.error is not None:
+            bad.append(frame.frame.file)
             continue
-        image = frame_to_electrons(adu, scene)
-        detection = detect_spots(image, params, unit="e")
-        if not detection.has_pair:
+        if not frame.has_pair:
             missed += 1
             continue
-        pair = (detection.spot("front"), detection.spot("rear"))
-        windows, origins = detection.windows(image, pair)
-        by_path = {s["path"]: s for s in truth["spots"]}
-        true_spots = [by_path["front"], by_path["rear"]]
-        t_seidel = np.array([s["seidel_rad"] for s in true_spots], dtype=np.float64)
-        t_azimuth = np.array([s["seidel_azimuth_rad"] for s in true_spots], dtype=np.float64)
+        windows, origins = frame.cut("detected")
+        true_spots = frame.truth_spots
+        t_seidel = np.array([s.seidel_rad for s in true_spots], dtype=np.float64)
+        t_azimuth = np.array([s.seidel_azimuth_rad for s in true_spots], dtype=np.float64)
         if exact_priors:
             seidel, azimuth = t_seidel, t_azimuth
         else:
-            cal = calibration_priors(scene, [[s.x_px, s.y_px] for s in pair], rng, relative_error,
+            cal = calibration_priors(scene, [[s.x_px, s.y_px] for s in frame.detected_spots], rng, relative_error,
                                      paths=["front", "rear"])
             seidel, azimuth = cal.seidel, cal.azimuth_rad
         for key, value in (("windows", windows), ("origins", origins), ("priors", seidel), ("azimuth", azimuth),
                            ("truth_seidel", t_seidel), ("truth_azimuth", t_azimuth)):
             acc[key].append(np.asarray(value, dtype=np.float64))
-        acc["truth"].append(np.array([s["position_px"] for s in true_spots], dtype=np.float64))
-        acc["power"].append(np.array([s["power"] for s in true_spots], dtype=np.float64))
-        acc["index"].append(int(truth["frame_index"]))
+        acc["truth"].append(frame.truth_xy)
+        acc["power"].append(np.array([s.power for s in true_spots], dtype=np.float64))
+        acc["index"].append(frame.truth.frame_index)
     if not acc["truth"]:
         raise ValueError(f"SCENE_OR_DIR: no frame of {str(folder)!r} has a detected front-rear pair")
     cat = {k: np.concatenate(acc[k]) for k in keys if k not in ("truth", "index")}

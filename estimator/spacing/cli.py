@@ -95,13 +95,14 @@ def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     import numpy as np
+    import OpenEXR
 
     from estimator.evaluate.cli import parse_overrides
     from estimator.spacing import bench, figures, report
     from estimator.spacing.roster import build_roster
     from estimator.spacing.simulated import SimulatedConfig, run_simulated
     from simulator.errors import UsageError, check_output_folder
-    from simulator.render.benchmark import machine_info
+    from simulator.machine import machine_info
     from simulator.scene import load_scene
 
     _check(args)
@@ -170,8 +171,8 @@ def run(args: argparse.Namespace) -> int:
         if frames.bad_frames:
             print(f"WARNING: {len(frames.bad_frames)} bad frame(s) of {folder} left out (--skip-bad-frames): "
                   + ", ".join(frames.bad_frames), file=sys.stderr)
-    report.write_json(out / "spacing.json", _command(args), machine_info(), args.seed, sim_section, bench_section,
-                      options)
+    machine = machine_info(openexr=getattr(OpenEXR, "__version__", "unknown"))
+    report.write_json(out / "spacing.json", _command(args), machine, args.seed, sim_section, bench_section, options)
     written = [] if args.no_figures else figures.write_all(out, sim_results, bench_results, 20.0)
     print(f"wrote {out / 'spacing.json'}" + "".join(f", {p}" for p in written))
     return 0

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from estimator.spacing.sequence import SequenceResult
+from simulator.io.atomic import save_figure
 
 __all__ = ["bench_figure", "simulated_figure", "snr_figure", "write_all"]
 
@@ -61,7 +62,7 @@ def simulated_figure(result: SequenceResult, path: str | Path) -> Path:
     ax[1, 1].legend(fontsize=7)
     fig.suptitle(f"Simulated double-spot test, priors {result.priors}")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)
 
@@ -85,7 +86,7 @@ def bench_figure(results: list[SequenceResult], path: str | Path) -> Path:
         ax[row, 1].set_xticks(range(1, len(names) + 1), names, rotation=30, fontsize=8)
         ax[row, 1].set(ylabel="spacing - mean (px)", title=f"{result.name}: spacing spread")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)
 
@@ -102,7 +103,7 @@ def snr_figure(sweep: list[tuple[float, SequenceResult]], path: str | Path) -> P
     ax.set(yscale="log", xlabel="peak SNR (dB)", ylabel="spacing RMSE (px)", title="Simulated test: RMSE vs SNR")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
     return Path(path)
 

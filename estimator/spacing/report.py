@@ -3,12 +3,12 @@ apart and labelled as the paper's."""
 from __future__ import annotations
 
 import datetime
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 from estimator.spacing.sequence import SequenceResult
+from simulator.io.atomic import atomic_write_json
 
 __all__ = ["PAPER_REFERENCE", "SCHEMA", "sequence_dict", "table", "write_json"]
 
@@ -69,7 +69,7 @@ def table(seq: dict[str, Any]) -> str:
 def write_json(path: str | Path, command: str, machine: dict[str, Any], seed: int,
                simulated: dict[str, Any] | None, bench: dict[str, Any] | None,
                estimator_options: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
-    """Write the report (``simulated`` and/or ``bench`` sections) and return it.
+    """Write the report (``simulated`` and/or ``bench`` sections) atomically and return it.
 
     ``estimator_options`` (``--option``, e.g. another network checkpoint) is recorded as given; ``{}``
     means every estimator ran with its defaults (the shipped checkpoints).
@@ -87,7 +87,5 @@ def write_json(path: str | Path, command: str, machine: dict[str, Any], seed: in
     }
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(report, indent=2) + "\n")
-    tmp.replace(path)
+    atomic_write_json(path, report, indent=2)
     return report

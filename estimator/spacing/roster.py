@@ -1,10 +1,13 @@
 """Every available estimator, built for one optics and noise, and how each gets its priors.
 
-An estimator whose class overrides :meth:`estimator.Estimator._estimate_local_at_azimuth` (the MLE, and any
-other that renders or converts rotated priors itself) receives the priors in their field frame together
-with ``azimuth_rad``. Every other estimator receives the five window-frame coefficients of
-:func:`estimator.base.window_frame_seidel` and no azimuth: the classic estimators ignore them, and an
-estimator conditioned on five numbers (the network) then sees the window frame it was trained in. That
+Each estimator is built from what its class declares it uses (``Estimator.needs``,
+:func:`estimator.build`): one that models the optics or the noise (``mle``: optics and read noise; the
+model-corrected ``*-mc``: optics) gets them from the :class:`Optics` of the windows, every other one its
+defaults. An estimator that declares :data:`estimator.AZIMUTH` (the MLE, the model-corrected ones, the
+networks: those that render or convert rotated priors themselves) receives the priors in their field
+frame together with ``azimuth_rad``. Every other estimator receives the five window-frame coefficients of
+:func:`simulator.optics.window_frame_seidel` and no azimuth: the classic estimators ignore them, and an
+estimator conditioned on five numbers then sees the window frame it was trained in. That
 conversion is exact at azimuth 0 or pi; a bench frame's pointing jitter moves the azimuth a few 1e-3 rad
 away from pi, which the tolerance :data:`WINDOW_FRAME_ATOL_RAD` admits (a relative coefficient error of
 at most that angle, twice it for astigmatism: below the 1 % calibration error; each run records the
@@ -21,32 +24,20 @@ from typing import Any
 import numpy as np
 
 import estimator
-from estimator.base import Estimator, validate_azimuth, window_frame_seidel
+from estimator.base import AZIMUTH, Estimator, validate_azimuth
+from simulator.optics.forward import ForwardModel
+from simulator.optics.pupil import window_frame_seidel
 
 __all__ = ["Optics", "Roster", "WINDOW_FRAME_ATOL_RAD", "build_roster", "estimate_pairs", "takes_azimuth"]
 
 WINDOW_FRAME_ATOL_RAD = 0.02
 """Largest distance from a multiple of pi at which rotated priors are snapped to the window frame, rad."""
 
-
-@dataclasses.dataclass(frozen=True)
-class Optics:
-    """Optics and noise the windows were made with (what the model-based estimators must assume).
-
-    Attributes
-    ----------
-    pixels_per_lambda_f_over_d, w0_over_r, window, stop
-        Spot-model sampling (:class:`simulator.optics.SpotModel`).
-    read_noise_e : float
-        Effective Gaussian noise per pixel, e- rms (read noise, plus ADC quantisation where the frame
-        was digitised: ``sqrt(sigma_r^2 + g^2 / 12)``).
-    """
-
-    pixels_per_lambda_f_over_d: float = 1.5
-    w0_over_r: float = 0.4
-    window: int = 32
-    stop: bool = False
-    read_noise_e: float = 3.0
+Optics = ForwardModel
+"""Optics and noise the windows were made with (what the model-based estimators must assume): the
+:class:`simulator.optics.ForwardModel`. A bench gives ``read_noise_e`` as the effective Gaussian noise per
+pixel, e- rms (read noise, plus ADC quantisation where the frame was digitised: ``sqrt(sigma_r^2 + g^2 / 12)``)
+and no ``adc``."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,17 +48,18 @@ class Roster:
     skipped: dict[str, str]
 
 
-def build_roster(optics: Optics, only: list[str] | None = None,
+def build_roster(optics: ForwardModel, only: list[str] | None = None,
                  options: dict[str, dict[str, Any]] | None = None) -> Roster:
     """Build every registered estimator (or those in ``only``) for ``optics``.
 
-    An estimator class with a ``from_optics(optics, **options)`` constructor (``mle``: the optics and read
-    noise; the model-corrected ``*-mc``: the optics) is built from ``optics``; every other estimator gets
-    its defaults. ``options`` adds or replaces constructor keywords per name
+    Each is built by :func:`estimator.build` from its class's declaration ``needs``: the optics and
+    numerics for one that declares ``OPTICS``, the effective read noise for ``NOISE``, its defaults
+    otherwise. ``options`` adds or replaces constructor keywords per name
     (``{"net": {"checkpoint": "runs/net-ft/best.pt"}}``, the ``--option`` of ``doublespot spacing``). A name
     in ``only`` or ``options`` that is not registered raises ``ValueError`` naming it and listing the known
     ones; so do options for a name not run and a
-    keyword the estimator does not take (:func:`estimator.get`).
+    keyword the estimator does not take (:func:`estimator.get`). One that cannot model the windows' noise
+    (``NotImplementedError``: a read noise drawn per window) is skipped with the reason.
     """
     known = estimator.names()
     wanted = known if only is None else list(only)
@@ -83,19 +75,19 @@ def build_roster(optics: Optics, only: list[str] | None = None,
     for name in sorted(wanted):
         kwargs: dict[str, Any] = dict(extra.get(name, {}))
         try:
-            est = estimator.get(name, **kwargs)
-            factory = getattr(type(est), "from_optics", None)
-            built[name] = est if factory is None else factory(optics, **kwargs)
+            built[name] = estimator.build(name, optics, **kwargs)
         except FileNotFoundError as err:
             if "checkpoint" in extra.get(name, {}):
                 raise ValueError(f"--option {name}.checkpoint: {err}") from err
             skipped[name] = f"not available: {err}"
+        except NotImplementedError as err:  # the estimator cannot model these windows' noise
+            skipped[name] = f"not applicable: {err}"
     return Roster(built, skipped)
 
 
 def takes_azimuth(est: Estimator) -> bool:
-    """Whether ``est`` handles the priors' azimuth itself (overrides ``_estimate_local_at_azimuth``)."""
-    return type(est)._estimate_local_at_azimuth is not Estimator._estimate_local_at_azimuth
+    """Whether ``est`` handles the priors' azimuth itself (its class declares ``AZIMUTH`` in ``needs``)."""
+    return AZIMUTH in type(est).needs
 
 
 def estimate_pairs(est: Estimator, windows: np.ndarray, priors: np.ndarray, origins: np.ndarray,

@@ -106,25 +106,26 @@ class Manifest:
 
     @classmethod
     def load(cls, folder: str | os.PathLike) -> Manifest | None:
-        """Read ``folder/manifest.json``; ``None`` if there is none.
+        """Read ``folder/manifest.json``; ``None`` if there is none (the typed reading of
+        :func:`simulator.campaign.model.load_manifest`).
 
         Raises
         ------
-        ValueError
-            If the file is not a doublespot campaign manifest (it is left untouched).
+        simulator.errors.InputError
+            A ``ValueError`` naming the file (and the field at fault) if it is not a doublespot campaign
+            manifest (it is left untouched).
         """
+        from simulator.campaign.model import load_manifest
+        from simulator.errors import InputError
+
         path = Path(folder) / MANIFEST_NAME
         if not path.exists():
             return None
         try:
-            data = json.loads(path.read_text())
-            if data.get("format") != _FORMAT or data.get("format_version") != _FORMAT_VERSION:
-                raise ValueError(f"format={data.get('format')!r} version={data.get('format_version')!r}")
-            identity = CampaignIdentity(**{key: data[key] for key in CampaignIdentity.__dataclass_fields__})
-            return cls(identity, data["requested"], data["frames"], data["status"])
-        except (ValueError, KeyError, TypeError, AttributeError) as exc:
-            raise ValueError(f"{str(path)!r} is not a readable doublespot campaign manifest ({exc}); "
-                             "move it away or use another folder") from exc
+            return load_manifest(path)[0].to_manifest()
+        except InputError as exc:
+            raise InputError(f"{exc}: not a readable doublespot campaign manifest; move it away or use another "
+                             "folder") from None
 
     def check_identity(self, identity: CampaignIdentity, folder: str | os.PathLike) -> None:
         """Raise :class:`CampaignMismatchError` if ``identity`` differs from this manifest's."""

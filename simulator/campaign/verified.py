@@ -1,10 +1,11 @@
 """Reading a campaign's frames as its manifest records them, each checked against its SHA-256 as it is read.
 
-Consumers of a campaign folder (``doublespot spacing``, ``doublespot dataset-from-campaign``) use only the
-frames ``manifest.json`` records, in index order, and :func:`read_recorded_frame` compares each file with
-the SHA-256 recorded when it was rendered (:func:`simulator.campaign.manifest.file_sha256`, the helper
-:func:`simulator.campaign.verify_campaign` uses) before decoding it. A missing, changed, truncated or
-unreadable frame raises :class:`BadFrameError` naming the file; a caller that was asked to skip bad
+Consumers of a campaign folder (``doublespot spacing``, ``doublespot dataset-from-campaign``) open it with
+:meth:`simulator.campaign.model.Campaign.open` and use only the frames ``manifest.json`` records, in index
+order, and :func:`read_recorded_frame` compares each file with the SHA-256 recorded when it was rendered
+(:func:`simulator.campaign.manifest.file_sha256`, the helper :func:`simulator.campaign.verify_campaign`
+uses) before decoding it. A missing, changed, truncated or unreadable frame raises :class:`BadFrameError`
+naming the file; a caller that was asked to skip bad
 frames catches it and counts the frame.
 """
 from __future__ import annotations
@@ -14,12 +15,10 @@ from pathlib import Path
 from typing import Any
 
 from simulator.campaign.manifest import MANIFEST_NAME, Manifest, file_sha256
+from simulator.campaign.model import Campaign, RecordedFrame
 from simulator.errors import InputError
 
-__all__ = ["BadFrameError", "RecordedFrame", "recorded_frames", "read_recorded_frame"]
-
-RecordedFrame = tuple[int, str, str]
-"""``(frame index, file name, sha256)`` of a frame the manifest records."""
+__all__ = ["BadFrameError", "RecordedFrame", "recorded_frames", "read_recorded_frame", "scene_file_of"]
 
 
 class BadFrameError(InputError):
@@ -31,24 +30,17 @@ class BadFrameError(InputError):
 
 
 def recorded_frames(folder: str | os.PathLike, what: str = "campaign folder") -> tuple[Manifest, list[RecordedFrame]]:
-    """The manifest of a campaign folder and its recorded frames, by index.
+    """The manifest of a campaign folder and its recorded frames, by index (:meth:`Campaign.open
+    <simulator.campaign.model.Campaign.open>`, the one reader, as the in-memory manifest and a list).
 
     Raises
     ------
     InputError
         Naming the folder when it has no manifest or the manifest records no frame (``what`` names the
-        argument in the message); ``ValueError`` naming the manifest when it is not a campaign's.
+        argument in the message); naming the manifest and the field when it is not a campaign's.
     """
-    folder = Path(folder)
-    if not folder.is_dir():
-        raise InputError(f"{what} {str(folder)!r} {'is not a folder' if folder.exists() else 'does not exist'}")
-    manifest = Manifest.load(folder)
-    if manifest is None:
-        raise InputError(f"{what} {str(folder)!r} has no {MANIFEST_NAME} (not a campaign folder)")
-    frames = sorted((int(rec["index"]), name, str(rec["sha256"])) for name, rec in manifest.frames.items())
-    if not frames:
-        raise InputError(f"{what} {str(folder)!r} records no finished frame in its {MANIFEST_NAME}")
-    return manifest, frames
+    campaign = Campaign.open(folder, what)
+    return campaign.manifest.to_manifest(), list(campaign.frames)
 
 
 def read_recorded_frame(folder: str | os.PathLike, name: str, sha256: str,
@@ -88,11 +80,14 @@ def scene_file_of(folder: str | os.PathLike, frame: str, scenes_dir: str | os.Pa
         the current folder, so a command run outside the repository root needs ``--scene``).
     """
     from simulator.errors import UsageError
-    from simulator.io import FrameFormatError, read_truth
+    from simulator.io import FrameFormatError
+    from simulator.io.exr import read_frame_truth
 
     try:
-        name = read_truth(Path(folder) / frame)["scene_name"]
-    except (FrameFormatError, KeyError) as error:
+        name = read_frame_truth(Path(folder) / frame).scene_name
+        if name is None:
+            raise FrameFormatError("its truth has no 'scene_name'")
+    except FrameFormatError as error:
         raise BadFrameError(f"{argument}: cannot tell which scene {str(Path(folder) / frame)!r} was rendered from "
                             f"({error}); pass --scene", Path(folder) / frame) from error
     path = Path(scenes_dir) / f"{name}.toml"

@@ -1,9 +1,10 @@
 """A training data set cut from rendered bench frames, in the synthetic data set's shard format.
 
-Per frame of one or more campaign folders (``doublespot render``), in this order:
+Per frame of one or more campaign folders (``doublespot render``), in this order, steps 1 to 3 being the
+bench pipeline shared with ``doublespot spacing`` (:func:`simulator.campaign.pipeline.bench_frames`):
 
 1. the file checked against the sha256 its campaign manifest records and read
-   (:func:`simulator.campaign.verified.read_recorded_frame`; a bad frame is an error, or is skipped and
+   (:meth:`simulator.campaign.model.Campaign.read_frame`; a bad frame is an error, or is skipped and
    listed with ``skip_bad_frames``) -> :func:`simulator.detection.frame_to_electrons` (ADU frames of a scene
    with ``[detector.adc]`` become photo-electrons, ``(adu - offset_adu) * gain_e_per_adu``; frames in e-
    stay as they are), so the windows carry the synthetic set's unit and scale (photo-electrons, gain 1);
@@ -31,7 +32,6 @@ the order given, frame indices ascending) and ``k`` 0 for front, 1 for rear.
 """
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -40,21 +40,18 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from ..errors import InputError
-from ..io.atomic import file_sha256
 from .config import SPLITS
 from .generate import _rms_radius, cog, summarize
 from .manifest import FORMAT, begin, finish, prepare_folder
 from .shards import write_json_atomic, write_shard
 
 __all__ = ["SPLIT_SALT", "CONDITION_SALT", "CENTRES", "ConversionConfig", "Campaign", "open_campaign",
-           "frame_samples", "split_frames", "convert_campaigns"]
+           "frame_samples", "pair_samples", "split_frames", "convert_campaigns"]
 
 SPLIT_SALT = 0xF4A3E  # keeps the frame permutation's stream apart from the condition-error streams
 CONDITION_SALT = 0xC0E1  # condition error of frame i of campaign c: SeedSequence([seed, CONDITION_SALT, c, i])
 CENTRES = ("detected", "truth")
 MAIN_PATHS = ("front", "rear")
-_CAMPAIGN_FORMAT = "doublespot.campaign"
 
 
 @dataclass(frozen=True)
@@ -143,7 +140,7 @@ class Campaign:
     folder : Path
     scene : simulator.scene.Scene
     manifest : dict
-        The campaign's ``manifest.json``.
+        The campaign's ``manifest.json`` (:class:`simulator.campaign.model.CampaignManifest`, as a dict).
     manifest_sha256 : str
         SHA-256 of that file's bytes.
     frames : tuple of (int, str, str)
@@ -172,38 +169,28 @@ def open_campaign(folder: str | Path, scene: Any = None, overrides: Sequence[str
     overrides : sequence of "dotted.key=value"
         Overrides the campaign was rendered with (ignored when ``scene`` is a Scene).
 
+    The folder is read and checked by :meth:`simulator.campaign.model.Campaign.open`.
+
     Raises
     ------
     ValueError
         Naming the folder when it is not a campaign, has no frames, or its scene hash differs from the
         scene's (the frames were rendered from another scene or other overrides).
     """
-    from ..campaign.verified import scene_file_of
+    from ..campaign.model import Campaign as CampaignFolder
     from ..scene import Scene, load_scene
 
-    folder = Path(folder)
-    path = folder / "manifest.json"
-    if not path.is_file():
-        raise ValueError(f"CAMPAIGN_DIR: {str(folder)!r} has no manifest.json (not a campaign folder)")
-    try:
-        manifest = json.loads(path.read_bytes())
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise InputError(f"CAMPAIGN_DIR: {str(path)!r} is not readable JSON ({error})") from None
-    if not isinstance(manifest, dict) or manifest.get("format") != _CAMPAIGN_FORMAT:
-        raise ValueError(f"CAMPAIGN_DIR: {str(folder)!r}: manifest format {manifest.get('format')!r}, expected "
-                         f"{_CAMPAIGN_FORMAT!r} (a folder written by doublespot render)")
-    frames = tuple(sorted((int(rec["index"]), name, rec["sha256"]) for name, rec in manifest["frames"].items()))
-    if not frames:
-        raise ValueError(f"CAMPAIGN_DIR: {str(folder)!r} records no finished frame")
+    opened = CampaignFolder.open(folder, "CAMPAIGN_DIR:")
+    record = opened.manifest
     if not isinstance(scene, Scene):
         if scene is None:
-            scene = scene_file_of(folder, frames[0][1], scenes_dir)
-        scene = load_scene(scene, [f"sequence.seed={int(manifest['seed'])}", *overrides])
-    if scene.scene_hash != manifest["scene_hash"]:
-        raise ValueError(f"CAMPAIGN_DIR: {str(folder)!r} was rendered from scene hash {manifest['scene_hash']}, "
+            scene = opened.scene_file(scenes_dir)
+        scene = load_scene(scene, [f"sequence.seed={record.seed}", *overrides])
+    if scene.scene_hash != record.scene_hash:
+        raise ValueError(f"CAMPAIGN_DIR: {str(opened.folder)!r} was rendered from scene hash {record.scene_hash}, "
                          f"but the scene {scene.scene.name!r} given hashes to {scene.scene_hash}; pass --scene and "
                          f"--set overrides that reproduce the campaign's scene")
-    return Campaign(folder, scene, manifest, file_sha256(path), frames)
+    return Campaign(opened.folder, scene, record.to_dict(), opened.manifest_sha256, opened.frames)
 
 
 def _noise_of(scene: Any) -> tuple[float, float]:
@@ -228,7 +215,7 @@ def _shift_onto(intensity: np.ndarray, source_origin, target_origin, window: int
     return out
 
 
-def frame_samples(image_e: np.ndarray, truth: dict, scene: Any, params: Any, model: Any,
+def frame_samples(image_e: np.ndarray, truth: dict | Any, scene: Any, params: Any, model: Any,
                   config: ConversionConfig, rng: np.random.Generator | None = None) -> dict[str, np.ndarray] | str:
     """The two samples (front, rear) of one frame, or the reason (a str) it yields none.
 
@@ -236,8 +223,8 @@ def frame_samples(image_e: np.ndarray, truth: dict, scene: Any, params: Any, mod
     ----------
     image_e : numpy.ndarray, (H, W)
         The frame in photo-electrons, ``[row, col]``.
-    truth : dict
-        Its truth header (:mod:`simulator.render.truth`).
+    truth : dict or FrameTruth
+        Its truth header (:mod:`simulator.render.truth`; typed as :class:`simulator.io.frame_truth.FrameTruth`).
     scene : Scene
         The scene it was rendered from.
     params : DetectionParams
@@ -254,21 +241,27 @@ def frame_samples(image_e: np.ndarray, truth: dict, scene: Any, params: Any, mod
         Arrays of the shard format for 2 samples (without ``index`` and ``campaign``), or why not:
         ``"no front-rear pair detected"`` or ``"azimuth ..."``.
     """
-    from estimator.base import window_frame_seidel
+    from ..campaign.pipeline import detect_frame
 
-    from ..detection import cut_windows, detect_spots
+    return pair_samples(detect_frame(image_e, truth, params, config.window), scene, model, config, rng)
+
+
+def pair_samples(frame: Any, scene: Any, model: Any, config: ConversionConfig,
+                 rng: np.random.Generator | None = None) -> dict[str, np.ndarray] | str:
+    """The two samples of a frame through the bench pipeline (a :class:`simulator.campaign.pipeline.BenchFrame`
+    detected with windows of ``config.window``), or the reason (a str) it yields none; see
+    :func:`frame_samples`."""
     from ..detector.snr import snr_db_of
+    from ..optics.pupil import window_frame_seidel
 
-    detection = detect_spots(image_e, params, config.window, unit="e")
-    if not detection.has_pair:
+    if not frame.has_pair:
         return "no front-rear pair detected"
-    by_path = {s["path"]: s for s in truth["spots"]}
-    spots = [by_path[p] for p in MAIN_PATHS]
-    truth_xy = np.array([s["position_px"] for s in spots], dtype=np.float64)
-    detected_xy = np.array([[detection.spot(p).x_px, detection.spot(p).y_px] for p in MAIN_PATHS])
-    cut, origins = cut_windows(image_e, detected_xy if config.centres == "detected" else truth_xy, config.window)
-    seidel_field = np.array([s["seidel_rad"] for s in spots], dtype=np.float64)
-    azimuth = np.array([s["seidel_azimuth_rad"] for s in spots], dtype=np.float64)
+    spots = frame.truth_spots
+    truth_xy = frame.truth_xy
+    detected_xy = frame.detected_xy
+    cut, origins = frame.cut(config.centres)
+    seidel_field = np.array([s.seidel_rad for s in spots], dtype=np.float64)
+    azimuth = np.array([s.seidel_azimuth_rad for s in spots], dtype=np.float64)
     try:
         seidel_truth = window_frame_seidel(seidel_field, azimuth, atol=config.azimuth_atol_rad)
     except ValueError as error:
@@ -279,11 +272,11 @@ def frame_samples(image_e: np.ndarray, truth: dict, scene: Any, params: Any, mod
             raise ValueError(f"rng must be a numpy.random.Generator when relative_error > 0; got {rng!r}")
         seidel = seidel_truth * (1.0 + config.relative_error * rng.standard_normal(seidel_truth.shape))
 
-    render_origins = np.array([s["window_origin_px"] for s in spots], dtype=np.int64)
+    render_origins = np.array([s.window_origin_px for s in spots], dtype=np.int64)
     rendered = model(seidel_field, truth_xy - render_origins, azimuth)
-    recorded = np.array([s["energy_in_window"] for s in spots])
+    recorded = np.array([s.energy_in_window for s in spots])
     if np.max(np.abs(rendered.sum(axis=(1, 2)) - recorded)) > 1e-6:
-        raise ValueError(f"frame {truth['frame_index']}: the spot model's window energy "
+        raise ValueError(f"frame {frame.truth.frame_index}: the spot model's window energy "
                          f"{rendered.sum(axis=(1, 2)).tolist()} differs from the truth's {recorded.tolist()}: "
                          "the frames were rendered with other spot-model numerics")
     expected = np.stack([_shift_onto(rendered[k], render_origins[k], origins[k], config.window) for k in range(2)])
@@ -291,7 +284,7 @@ def frame_samples(image_e: np.ndarray, truth: dict, scene: Any, params: Any, mod
     if np.any(peak_fraction <= 0):
         return "a spot's light lies outside its cut window"
     background_e, read_noise_e = _noise_of(scene)
-    power = np.array([s["power"] for s in spots], dtype=np.float64)
+    power = np.array([s.power for s in spots], dtype=np.float64)
     # float32 holds photo-electron counts (integers, or ADU codes times an integer gain) exactly below 2^24.
     windows = cut.astype(np.float32)
     cog_xy = cog(windows)
@@ -313,9 +306,9 @@ def frame_samples(image_e: np.ndarray, truth: dict, scene: Any, params: Any, mod
         "bias_xy": cog_xy - local,
         "origin_xy": origins.astype(np.int64),
         "detected_xy": detected_xy,
-        "frame_index": np.full(2, int(truth["frame_index"]), dtype=np.int64),
+        "frame_index": np.full(2, int(frame.truth.frame_index), dtype=np.int64),
         "path": np.array(MAIN_PATHS),
-        "scene_hash": np.array([truth["scene_hash"]] * 2),
+        "scene_hash": np.array([frame.truth.scene_hash] * 2),
     }
 
 
@@ -348,7 +341,7 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
     manifest sha256, ``split_frames`` and the ``skipped`` frames; no timings, so the same inputs give the
     same bytes) and ``summary.json`` (:func:`~simulator.dataset.generate.summarize` plus timings).
     Each frame file is checked against its campaign manifest's sha256 as it is read
-    (:func:`simulator.campaign.verified.read_recorded_frame`); with ``skip_bad_frames`` a missing, changed
+    (:func:`simulator.campaign.pipeline.bench_frames`); with ``skip_bad_frames`` a missing, changed
     or unreadable frame is left out and listed in ``skipped`` (reason ``"bad frame: ..."``) instead of
     raising. The output folder is checked, marked unfinished and cleaned of stale shards as by
     ``doublespot dataset`` (:mod:`simulator.dataset.manifest`; ``overwrite`` deletes another data set there).
@@ -364,8 +357,7 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
     from tqdm import tqdm
 
     from .. import __version__
-    from ..campaign.verified import BadFrameError, read_recorded_frame
-    from ..detection import frame_to_electrons, params_from_scene
+    from ..campaign.pipeline import bench_frames
 
     config = config or ConversionConfig()
     campaigns = list(campaigns)
@@ -392,21 +384,16 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
     g = 0
     bar = tqdm(total=sum(len(c.frames) for c in campaigns), desc="frames", unit="frame", disable=not progress)
     for ci, c in enumerate(campaigns):
-        params = params_from_scene(c.scene, "e")
         model = _spot_model(c.scene, c.scene.psf.window_px)
-        for index, name, digest in c.frames:
-            try:
-                adu, truth = read_recorded_frame(c.folder, name, digest)
-            except BadFrameError as error:
-                if not skip_bad_frames:
-                    raise BadFrameError(f"CAMPAIGN_DIR: {error} (--skip-bad-frames leaves such frames out)",
-                                        error.path) from None
-                skipped.append({"campaign": ci, "frame_index": index, "reason": f"bad frame: {error}"})
+        for frame in bench_frames(_folder_of(c), c.scene, config.window, skip_bad_frames=skip_bad_frames):
+            index = frame.frame.index
+            if frame.error is not None:
+                skipped.append({"campaign": ci, "frame_index": index, "reason": f"bad frame: {frame.error}"})
                 g += 1
                 bar.update(1)
                 continue
             rng = np.random.default_rng([config.seed, CONDITION_SALT, ci, index]) if config.relative_error else None
-            result = frame_samples(frame_to_electrons(adu, c.scene), truth, c.scene, params, model, config, rng)
+            result = pair_samples(frame, c.scene, model, config, rng)
             if isinstance(result, str):
                 skipped.append({"campaign": ci, "frame_index": index, "reason": result})
             else:
@@ -467,6 +454,15 @@ def convert_campaigns(campaigns: Sequence[Campaign], out_dir: str | Path, config
                     "conversion_seconds": seconds, "frames_per_second": g / seconds if seconds > 0 else None})
     write_json_atomic(out / "summary.json", summary)
     return finish(out, manifest)  # "complete": true, written last
+
+
+def _folder_of(c: Campaign) -> Any:
+    """The checked campaign folder of ``c`` (:class:`simulator.campaign.model.Campaign`), for the pipeline."""
+    from ..campaign.model import Campaign as CampaignFolder
+    from ..campaign.model import CampaignManifest, RecordedFrame
+
+    manifest = CampaignManifest.from_dict(c.manifest, c.folder / "manifest.json")
+    return CampaignFolder(Path(c.folder), manifest, c.manifest_sha256, tuple(RecordedFrame(*f) for f in c.frames))
 
 
 def _campaign_record(c: Campaign, n_used: int) -> dict[str, Any]:

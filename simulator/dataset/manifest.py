@@ -1,12 +1,13 @@
 """The data set's ``manifest.json`` as the source of truth: reading and verifying it, and writing a data set
 so that no reader ever uses an unfinished, stale or foreign file.
 
-Reading (:func:`read_manifest`, :func:`load_shard`, :func:`verified_paths`): a loader uses only the files
-the manifest lists, and checks each file's SHA-256 against ``files[].sha256`` before it uses the bytes.
-A manifest whose ``complete`` field is ``false`` belongs to a generation that has not finished (or was
-killed) and is refused, as is any file that is missing or whose checksum differs; every error names the
-file. Manifests written before the ``complete`` field existed carry no such field; their files are still
-checked one by one.
+Reading (:meth:`simulator.dataset.model.Dataset.open`, the one reader; :func:`read_manifest`,
+:func:`load_shard`, :func:`verified_paths` and the other reading functions here are thin wrappers over
+it, kept for their callers): a loader uses only the files the manifest lists, and checks each file's
+SHA-256 against ``files[].sha256`` before it uses the bytes. A manifest whose ``complete`` field is
+``false`` belongs to a generation that has not finished (or was killed) and is refused, as is any file
+that is missing or whose checksum differs; every error names the file. Manifests written before the
+``complete`` field existed carry no such field; their files are still checked one by one.
 
 Writing (:func:`prepare_folder`, :func:`begin`, :func:`finish`), used by ``doublespot dataset`` and
 ``doublespot dataset-from-campaign``:
@@ -31,61 +32,48 @@ import hashlib
 import io
 import json
 import os
-import re
 from pathlib import Path
-from typing import Any
 
 import numpy as np
+from pydantic import ValidationError
 
-from ..errors import ChecksumError, InputError, RefusedError
+from ..errors import InputError, RefusedError
 from ..io.atomic import remove_partials
+from ..records import describe
+from .model import (
+    FORMAT,
+    MANIFEST_NAME,
+    SHARD_PATTERN,
+    SPLIT_NAMES,
+    Dataset,
+    DatasetManifest,
+    ShardEntry,
+    load_shard_arrays,
+    read_shard_bytes,
+)
 from .shards import write_json_atomic
 
 __all__ = ["MANIFEST_NAME", "SUMMARY_NAME", "FORMAT", "SHARD_PATTERN", "read_manifest", "split_entries",
            "read_verified", "load_shard", "verified_paths", "verify_dataset", "dataset_identity",
-           "prepare_folder", "begin", "finish", "write_json_atomic", "write_manifest"]
+           "prepare_folder", "begin", "finish", "write_json_atomic", "write_manifest", "Dataset", "DatasetManifest",
+           "ShardEntry"]
 
-MANIFEST_NAME = "manifest.json"
 SUMMARY_NAME = "summary.json"
-FORMAT = "doublespot-dataset/1"
-SHARD_PATTERN = re.compile(r"^(train|val|test)-\d{3,}\.npz$")
-"""Names of shard files (``train-000.npz``); only such files are ever deleted by a writer."""
-
-_SPLITS = ("train", "val", "test")
-_HEX = re.compile(r"^[0-9a-f]{64}$")
+_SPLITS = SPLIT_NAMES
 
 
-def _load_json(path: Path) -> Any:
+def _entry(entry: ShardEntry | dict, directory: str | os.PathLike) -> ShardEntry:
+    if isinstance(entry, ShardEntry):
+        return entry
     try:
-        return json.loads(path.read_bytes())
-    except (UnicodeDecodeError, json.JSONDecodeError) as error:
-        raise InputError(f"{str(path)!r} is not readable JSON ({error}): not a data set manifest; "
-                         "regenerate the data set") from None
-
-
-def _check_entries(files: Any, path: Path) -> list[dict]:
-    if not isinstance(files, list):
-        raise InputError(f"{str(path)!r}: 'files' must be a list of shard records, got {type(files).__name__}")
-    for k, entry in enumerate(files):
-        where = f"{str(path)!r}: files[{k}]"
-        if not isinstance(entry, dict):
-            raise InputError(f"{where} is not a shard record")
-        name = entry.get("name")
-        if not isinstance(name, str) or not SHARD_PATTERN.match(name):
-            raise InputError(f"{where}.name = {name!r}: must be a shard file name like 'train-000.npz'")
-        if entry.get("split") not in _SPLITS or not name.startswith(f"{entry.get('split')}-"):
-            raise InputError(f"{where}.split = {entry.get('split')!r}: must be the split of {name!r}")
-        n = entry.get("n")
-        if isinstance(n, bool) or not isinstance(n, int) or n < 0:
-            raise InputError(f"{where}.n = {n!r}: must be a sample count >= 0")
-        sha = entry.get("sha256")
-        if not isinstance(sha, str) or not _HEX.match(sha):
-            raise InputError(f"{where}.sha256 = {sha!r}: must be 64 lower-case hex digits")
-    return files
+        return ShardEntry.model_validate(entry)
+    except ValidationError as error:
+        raise InputError(f"{str(Path(directory) / MANIFEST_NAME)!r}: shard record {describe(error)}") from None
 
 
 def read_manifest(directory: str | os.PathLike) -> dict:
-    """The checked ``manifest.json`` of a data set folder.
+    """The checked ``manifest.json`` of a data set folder, as a dict (:meth:`Dataset.open`; its
+    :class:`DatasetManifest` as :meth:`~DatasetManifest.to_dict`).
 
     Raises
     ------
@@ -94,39 +82,23 @@ def read_manifest(directory: str | os.PathLike) -> dict:
         set's, its ``complete`` field is ``false`` (generation not finished), or a ``files`` record is
         malformed.
     """
-    directory = Path(directory)
-    if not directory.is_dir():
-        what = "is not a folder" if directory.exists() else "does not exist"
-        raise InputError(f"data set folder {str(directory)!r} {what} (make one with `doublespot dataset`)")
-    path = directory / MANIFEST_NAME
-    if not path.is_file():
-        raise InputError(f"{str(directory)!r} holds no {MANIFEST_NAME} (not a data set folder; make one with "
-                         "`doublespot dataset`)")
-    manifest = _load_json(path)
-    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
-        found = manifest.get("format") if isinstance(manifest, dict) else type(manifest).__name__
-        raise InputError(f"{str(path)!r}: format {found!r}, expected {FORMAT!r} (not a data set manifest)")
-    complete = manifest.get("complete", True)
-    if complete is not True:
-        raise InputError(f"{str(path)!r}: complete = {json.dumps(complete)}: the generation of this data set did "
-                         "not finish (interrupted or still running); run the same command again to regenerate "
-                         "it, or use another folder")
-    _check_entries(manifest.get("files"), path)
-    return manifest
+    return Dataset.open(directory).manifest.to_dict()
 
 
-def split_entries(manifest: dict, split: str, directory: str | os.PathLike = "") -> list[dict]:
+def split_entries(manifest: dict | DatasetManifest, split: str, directory: str | os.PathLike = "") -> list[dict]:
     """The ``files`` records of ``split``, in manifest order; raises naming ``split`` if it has none."""
-    entries = [f for f in manifest["files"] if f["split"] == split]
+    files = manifest.to_dict()["files"] if isinstance(manifest, DatasetManifest) else manifest["files"]
+    entries = [f for f in files if f["split"] == split]
     if not entries:
-        present = sorted({f["split"] for f in manifest["files"]})
+        present = sorted({f["split"] for f in files})
         raise InputError(f"split = {split!r}: data set {str(directory)!r} has no shard of it "
                          f"(its splits: {', '.join(present) or 'none'})")
     return entries
 
 
-def read_verified(directory: str | os.PathLike, entry: dict) -> bytes:
-    """The bytes of the shard ``entry`` names, after checking them against its ``sha256``.
+def read_verified(directory: str | os.PathLike, entry: ShardEntry | dict) -> bytes:
+    """The bytes of the shard ``entry`` names, after checking them against its ``sha256``
+    (:func:`simulator.dataset.model.read_shard_bytes`).
 
     Raises
     ------
@@ -135,55 +107,22 @@ def read_verified(directory: str | os.PathLike, entry: dict) -> bytes:
     ChecksumError
         Naming the file when its SHA-256 differs from the manifest's.
     """
-    path = Path(directory) / entry["name"]
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise InputError(f"{str(path)!r} is listed in {MANIFEST_NAME} but missing: regenerate the data set") from None
-    except IsADirectoryError:
-        raise InputError(f"{str(path)!r} is listed in {MANIFEST_NAME} as a shard but is a folder") from None
-    digest = hashlib.sha256(data).hexdigest()
-    if digest != entry["sha256"]:
-        raise ChecksumError(f"{str(path)!r}: sha256 {digest[:16]}... differs from {entry['sha256'][:16]}... in "
-                            f"{MANIFEST_NAME}: the shard was changed, truncated or belongs to another data set; "
-                            "regenerate the data set")
-    return data
+    return read_shard_bytes(directory, _entry(entry, directory))
 
 
-def load_shard(directory: str | os.PathLike, entry: dict) -> dict[str, np.ndarray]:
+def load_shard(directory: str | os.PathLike, entry: ShardEntry | dict) -> dict[str, np.ndarray]:
     """The arrays of a verified shard (:func:`read_verified`); its ``index`` must hold ``entry["n"]`` samples."""
-    path = Path(directory) / entry["name"]
-    data = read_verified(directory, entry)
-    try:
-        with np.load(io.BytesIO(data), allow_pickle=False) as z:
-            arrays = {key: z[key] for key in z.files}
-    except (ValueError, OSError, EOFError) as error:  # checksum right, content not an npz: a bad writer
-        raise InputError(f"{str(path)!r} is not a readable .npz shard ({error})") from None
-    if "index" in arrays and len(arrays["index"]) != entry["n"]:
-        raise InputError(f"{str(path)!r} holds {len(arrays['index'])} samples, {MANIFEST_NAME} says n = {entry['n']}")
-    return arrays
+    return load_shard_arrays(directory, _entry(entry, directory))
 
 
 def verified_paths(directory: str | os.PathLike, split: str) -> list[Path]:
     """Paths of the shards of ``split`` the manifest lists, each checked against its SHA-256 first."""
-    directory = Path(directory)
-    manifest = read_manifest(directory)
-    paths = []
-    for entry in split_entries(manifest, split, directory):
-        read_verified(directory, entry)
-        paths.append(directory / entry["name"])
-    return paths
+    return Dataset.open(directory).verified_paths(split)
 
 
 def verify_dataset(directory: str | os.PathLike, splits: tuple[str, ...] | None = None) -> dict:
     """Check the manifest and every listed shard (of ``splits``, default all); return the manifest."""
-    manifest = read_manifest(directory)
-    for entry in manifest["files"]:
-        if splits is None or entry["split"] in splits:
-            read_verified(directory, entry)
-    for split in splits or ():
-        split_entries(manifest, split, directory)
-    return manifest
+    return Dataset.open(directory).verify(splits).manifest.to_dict()
 
 
 # ---------------------------------------------------------------------------------------------------
@@ -283,7 +222,7 @@ def begin(out_dir: str | os.PathLike, stub: dict, overwrite: bool = False) -> No
 def finish(out_dir: str | os.PathLike, manifest: dict) -> dict:
     """Write the final manifest (``"complete": true``) and delete unlisted shards (module notes, step 3)."""
     out = Path(out_dir)
-    final = {**manifest, "complete": True}
+    final = DatasetManifest.from_dict({**manifest, "complete": True}, out / MANIFEST_NAME).to_dict()
     write_json_atomic(out / MANIFEST_NAME, final)
     listed = {f["name"] for f in final["files"]}
     for path in _shards(out):
@@ -309,5 +248,6 @@ def write_manifest(directory: str | os.PathLike, fields: dict | None = None) -> 
         files.append({"name": path.name, "split": path.name.split("-")[0], "n": int(n),
                       "sha256": hashlib.sha256(data).hexdigest()})
     manifest = {"format": FORMAT, **(fields or {}), "complete": True, "files": files}
+    manifest = DatasetManifest.from_dict(manifest, directory / MANIFEST_NAME).to_dict()
     write_json_atomic(directory / MANIFEST_NAME, manifest)
     return manifest

@@ -7,14 +7,13 @@ from __future__ import annotations
 
 import hashlib
 import io
-import json
 import os
 import zipfile
 from pathlib import Path
 
 import numpy as np
 
-from ..io.atomic import atomic_write_bytes
+from ..io.atomic import atomic_write_bytes, atomic_write_json
 
 __all__ = ["write_shard", "load_split", "write_json_atomic"]
 
@@ -36,7 +35,9 @@ def write_shard(path: str | os.PathLike, arrays: dict[str, np.ndarray]) -> str:
 
 
 def write_json_atomic(path: str | os.PathLike, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
+    """Write ``obj`` as indented JSON with sorted keys (the data set's manifest and summary) to ``path``:
+    :func:`simulator.io.atomic.atomic_write_json`."""
+    atomic_write_json(path, obj, indent=2, sort_keys=True)
 
 
 def load_split(directory: str | os.PathLike, split: str, verify: bool = True) -> dict[str, np.ndarray]:

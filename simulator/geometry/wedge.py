@@ -26,6 +26,7 @@ from xml.etree import ElementTree
 import numpy as np
 
 from ..backend import mitsuba_variant
+from ..io.atomic import atomic_write_text, atomic_write_with
 from ..scene import Scene
 from .frames import receiver_basis
 from .index import ambient_index, glass_index
@@ -125,7 +126,8 @@ def build_mitsuba_scene(mi, geometry: WedgeGeometry):
 
 
 def write_xml(scene: Scene, path: str | Path) -> Path:
-    """Write the wedge scene as Mitsuba XML at ``path``, its meshes as PLY files beside it.
+    """Write the wedge scene as Mitsuba XML at ``path``, its meshes as PLY files beside it (each file
+    atomically, :mod:`simulator.io.atomic`).
 
     The file loads with ``mi.load_file`` and renders in Mitsuba's tools: a perspective sensor sits at the
     entrance pupil looking at the wedge, under a constant environment. Load it with ``optimize=False`` to
@@ -145,7 +147,8 @@ def write_xml(scene: Scene, path: str | Path) -> Path:
                                  ("rear", geometry.rear, _dielectric(geometry)),
                                  ("receiver", geometry.receiver, {"type": "null"})):
             ply = path.with_name(f"{path.stem}-{name}.ply")
-            _mesh(mi, name, disk, bsdf).write_ply(str(ply))
+            mesh = _mesh(mi, name, disk, bsdf)
+            atomic_write_with(ply, lambda tmp, mesh=mesh: mesh.write_ply(str(tmp)))
             shape = ElementTree.SubElement(root, "shape", type="ply", id=name)
             ElementTree.SubElement(shape, "string", name="filename", value=ply.name)
             element = ElementTree.SubElement(shape, "bsdf", type=bsdf["type"])
@@ -164,5 +167,5 @@ def write_xml(scene: Scene, path: str | Path) -> Path:
     ElementTree.SubElement(film, "integer", name="height", value="256")
     ElementTree.SubElement(root, "emitter", type="constant")
     ElementTree.indent(root)
-    path.write_text(ElementTree.tostring(root, encoding="unicode") + "\n")
+    atomic_write_text(path, ElementTree.tostring(root, encoding="unicode") + "\n")
     return path

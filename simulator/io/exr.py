@@ -32,6 +32,7 @@ import OpenEXR
 
 from simulator.errors import InputError
 from simulator.io.atomic import atomic_write_bytes
+from simulator.io.frame_truth import FrameTruth
 from simulator.io.truth import truth_from_json, truth_to_json
 
 __all__ = [
@@ -44,6 +45,8 @@ __all__ = [
     "write_frame",
     "read_frame",
     "read_truth",
+    "read_frame_truth",
+    "typed_truth",
     "content_checksum",
     "frame_checksum",
 ]
@@ -219,6 +222,34 @@ def read_truth(path: str | os.PathLike) -> dict[str, Any]:
         If the file is not OpenEXR or carries no truth.
     """
     return _truth(_open(path, header_only=True), path)
+
+
+def read_frame_truth(path: str | os.PathLike) -> FrameTruth:
+    """The typed truth of the frame at ``path`` (:class:`~simulator.io.frame_truth.FrameTruth`; the header
+    only, pixels are not decoded). Its values are those :func:`read_truth` returns, bit for bit.
+
+    Raises
+    ------
+    FileNotFoundError
+        If there is no file at ``path``.
+    FrameFormatError
+        If the file is not OpenEXR, carries no truth, or a truth field is malformed (named).
+    """
+    return typed_truth(read_truth(path), path)
+
+
+def typed_truth(truth: Mapping[str, Any] | FrameTruth, path: str | os.PathLike) -> FrameTruth:
+    """``truth`` (a dict :func:`read_frame` returned for ``path``) as a checked :class:`FrameTruth`.
+
+    Raises
+    ------
+    FrameFormatError
+        Naming the file and the field when a truth field is malformed.
+    """
+    try:
+        return FrameTruth.from_dict(truth, f"{os.fspath(path)!r}: header {TRUTH_ATTRIBUTE!r}")
+    except InputError as exc:
+        raise FrameFormatError(str(exc)) from None
 
 
 def frame_checksum(path: str | os.PathLike) -> str | None:

@@ -13,11 +13,13 @@ form ``Phi = c . basis`` over the eight maps of :data:`BASIS_NAMES`, so the rota
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 __all__ = ["BASIS_NAMES", "PupilGrid", "make_pupil_grid", "seidel_coefficients", "phase_gradient",
-           "subpixel_nodes", "alias_energy_fraction", "AliasCheck", "gradient_basis"]
+           "subpixel_nodes", "alias_energy_fraction", "AliasCheck", "gradient_basis", "validate_azimuth",
+           "window_frame_seidel"]
 
 BASIS_NAMES = ("r4", "r2u", "r2v", "u2-v2", "2uv", "r2", "u", "v")
 _STOP_EDGE_SUPERSAMPLE = 16
@@ -88,6 +90,101 @@ def seidel_coefficients(seidel: np.ndarray, azimuth_rad: np.ndarray) -> np.ndarr
     c, s = np.cos(azimuth_rad), np.sin(azimuth_rad)
     c2, s2_ = np.cos(2 * azimuth_rad), np.sin(2 * azimuth_rad)
     return np.stack([s1, s2 * c, s2 * s, s3 * c2, s3 * s2_, s4, s5 * c, s5 * s], axis=1)
+
+
+def validate_azimuth(azimuth_rad: Any, n: int) -> np.ndarray:
+    """Check and convert the ``azimuth_rad`` argument of the estimator interface.
+
+    Parameters
+    ----------
+    azimuth_rad : float or array_like or None
+        Azimuth of the priors' aberration frame in radians, a scalar (every spot) or ``(B,)``, finite;
+        ``None`` is 0 (the window's axes).
+    n : int
+        The batch size ``B``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(B,)`` float64 azimuths (zeros for ``None``).
+
+    Raises
+    ------
+    ValueError
+        Naming ``azimuth_rad``, for a shape other than ``()`` or ``(B,)`` or a non-finite entry.
+    """
+    if azimuth_rad is None:
+        return np.zeros(n)
+    try:
+        arr = np.asarray(azimuth_rad, dtype=np.float64)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"azimuth_rad: {azimuth_rad!r} is not a real number or array of them ({err})") from None
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"azimuth_rad: shape {arr.shape} must be () or ({n},) (one azimuth in radians per spot)")
+    bad = ~np.isfinite(arr)
+    if bad.any():
+        k = int(np.argmax(bad))
+        raise ValueError(f"azimuth_rad: entry {k} is {float(arr[k])!r}; every azimuth must be a finite angle in radians")
+    return np.array(arr)
+
+
+def window_frame_seidel(seidel: Any, azimuth_rad: Any, atol: float = 1e-9) -> np.ndarray:
+    """The five Seidel coefficients of rotated priors in the window's own axes (azimuth 0).
+
+    The pupil phase of the spot model is ``S1 rho^4 + S2 rho^3 cos(t - phi) + S3 rho^2 cos(2 (t - phi))
+    + S4 rho^2 + S5 rho cos(t - phi)`` for priors at azimuth ``phi``. Five coefficients in the window's
+    axes (``phi = 0``) express it exactly only where ``phi`` is a multiple of ``pi``: ``phi = 0 (mod 2 pi)``
+    gives ``(S1, S2, S3, S4, S5)`` and ``phi = pi (mod 2 pi)`` gives ``(S1, -S2, S3, S4, -S5)``
+    (``cos(2 (t - pi)) = cos(2 t)``). Any other azimuth needs the sine components of coma, astigmatism
+    and tilt, which a five-number condition vector does not have.
+
+    Parameters
+    ----------
+    seidel : array_like
+        ``(B, 5)`` finite Seidel coefficients in radians, in the frame at ``azimuth_rad``.
+    azimuth_rad : float or array_like or None
+        Scalar or ``(B,)`` radians (``None`` is 0).
+    atol : float
+        How far, in radians, an azimuth may lie from the nearest multiple of ``pi`` (>= 0). Snapping an
+        azimuth ``k pi + d`` to ``k pi`` changes the phase at the pupil edge by at most ``|S2 d|`` (coma),
+        ``|2 S3 d|`` (astigmatism) and ``|S5 d|`` (tilt), to first order in ``d``: a relative error of
+        ``|d|`` (``2 |d|`` for astigmatism) per coefficient. A caller whose calibration is good to 1 %
+        may pass an ``atol`` of a few ``1e-3`` rad and stay within its calibration error.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(B, 5)`` float64 window-frame coefficients.
+
+    Raises
+    ------
+    ValueError
+        Naming ``azimuth_rad`` (with the first offending entry and ``atol``) where an azimuth is farther
+        than ``atol`` from every multiple of ``pi``; naming ``seidel`` or ``atol`` for bad values.
+    """
+    s = np.asarray(seidel, dtype=np.float64)
+    if s.ndim != 2 or s.shape[1] != 5:
+        raise ValueError(f"seidel: shape {s.shape} must be (B, 5) (S1..S5 in radians)")
+    if not np.all(np.isfinite(s)):
+        raise ValueError("seidel: every coefficient must be finite")
+    if not (isinstance(atol, (int, float)) and np.isfinite(atol) and atol >= 0):
+        raise ValueError(f"atol: {atol!r} must be a finite number >= 0 (radians)")
+    phi = validate_azimuth(azimuth_rad, s.shape[0])
+    half_turns = np.round(phi / np.pi)
+    off = np.abs(phi - half_turns * np.pi)
+    if np.any(off > atol):
+        k = int(np.argmax(off > atol))
+        raise ValueError(
+            f"azimuth_rad: entry {k} is {float(phi[k])!r} rad, {off[k]:.3g} rad from the nearest multiple of pi "
+            f"(atol {atol:g}); five window-frame coefficients are exact only at azimuth 0 or pi (mod 2 pi)"
+        )
+    sign = np.where(half_turns % 2 == 0, 1.0, -1.0)
+    out = s.copy()
+    out[:, 1] *= sign
+    out[:, 4] *= sign
+    return out
 
 
 def gradient_basis(grid: PupilGrid) -> np.ndarray:

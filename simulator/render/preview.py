@@ -93,12 +93,13 @@ def preview_figure(image: np.ndarray, truth: Mapping[str, Any], crop_px: int = 4
 
 
 def write_preview(frame_path: str | os.PathLike, png_path: str | os.PathLike, **kwargs: Any) -> None:
-    """Read the EXR frame at ``frame_path`` and write its preview PNG to ``png_path``."""
+    """Read the EXR frame at ``frame_path`` and write its preview PNG to ``png_path`` (atomically)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
     from ..io import read_frame
+    from ..io.atomic import save_figure
 
     image, truth = read_frame(frame_path)
     fig = preview_figure(image, truth, **kwargs)
     FigureCanvasAgg(fig)
-    fig.savefig(os.fspath(png_path))
+    save_figure(fig, png_path)

@@ -1,14 +1,13 @@
 """A campaign spread over a local Dask cluster writes the same bytes as a serial run."""
 from __future__ import annotations
 
+import distributed  # noqa: F401  (a declared test dependency: its absence is an error, not a skip)
 import pytest
 from campaign_helpers import SCENE_HASH, SEED, fingerprint
 
 from simulator.campaign import run_campaign
 from simulator.campaign.cluster import dask_executor
 from simulator.campaign.synthetic import GaussianSpotFrames
-
-pytest.importorskip("distributed")
 
 
 def test_dask_local_cluster_matches_serial(tmp_path):

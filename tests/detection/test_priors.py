@@ -6,6 +6,7 @@ import tomllib
 import numpy as np
 import pytest
 from detection_frames import SCENES
+from stat_checks import check_mean, check_sd, z_bound
 
 from simulator.detection import CALIBRATED_RELATIVE_ERROR, calibration_priors
 from simulator.geometry import trace
@@ -54,11 +55,12 @@ def test_perturbed_priors_have_the_stated_relative_spread():
     priors = calibration_priors(scene, xy, np.random.default_rng(32), CALIBRATED_RELATIVE_ERROR)
     assert CALIBRATED_RELATIVE_ERROR == 0.01
     z = (priors.seidel / exact - 1.0) / CALIBRATED_RELATIVE_ERROR
-    # 20000 draws per coefficient: the sample mean has sd 0.007 and the sample sd 0.005; tolerance 0.03.
-    np.testing.assert_allclose(z.mean(axis=0), 0.0, atol=0.03)
-    np.testing.assert_allclose(z.std(axis=0), 1.0, atol=0.03)
-    corr = np.corrcoef(z.T)
-    assert np.all(np.abs(corr[~np.eye(5, dtype=bool)]) < 0.03)
+    # 20000 draws per coefficient, z ~ N(0, 1) independently: the mean, the sd and (Fisher's transform
+    # atanh(r) sqrt(n - 3) ~ N(0, 1)) the 10 correlations, each family at a false-failure probability of 1e-4.
+    check_mean(z, 0.0, sd=1.0, p_false=1e-4)
+    check_sd(z, 1.0, mean=0.0, p_false=1e-4)
+    corr = np.corrcoef(z.T)[np.triu_indices(5, 1)]
+    assert np.all(np.abs(np.arctanh(corr)) * np.sqrt(len(z) - 3) <= z_bound(1e-4, k=corr.size)), corr
     again = calibration_priors(scene, xy, np.random.default_rng(32), CALIBRATED_RELATIVE_ERROR)
     np.testing.assert_array_equal(priors.seidel, again.seidel)
     np.testing.assert_array_equal(priors.azimuth_rad, calibration_priors(scene, xy).azimuth_rad)

@@ -117,7 +117,8 @@ def test_window_frame_seidel_rejects_other_azimuths_naming_them():
 def test_paper_network_takes_rotated_priors_in_the_window_frame(tmp_path):
     """At azimuth pi the window-frame prior is (S1, -S2, S3, S4, -S5): the paper's network must see exactly
     that, and refuses azimuths its five numbers cannot express."""
-    torch = pytest.importorskip("torch")
+    import torch
+
     torch.set_num_threads(1)
     from estimator.net.checkpoint import save_checkpoint
     from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.special import ndtr
+from stat_checks import check_mean, check_sd
 
 import estimator
 from estimator import Flag
@@ -37,7 +39,8 @@ def test_thresholds_remove_most_of_the_cog_background_bias(spots):
 
 def test_adaptive_threshold_removes_background_bias_under_noise(spots):
     # 400 noisy repeats (Poisson + read noise): the mean error of ATCoG and TCoG is a small fraction of
-    # CoG's; each mean is tested against 5 standard errors of its own sample.
+    # CoG's: each axis's true bias below 0.05 / sqrt(2) of CoG's (so the bias vector below 0.05 of it), the
+    # sample mean allowed its Student-t bound on top (false-failure probability 1e-6).
     rng = np.random.default_rng(31)
     n, truth = 400, np.array([13.3, 17.8])
     clean = np.repeat(spots(truth[0], truth[1], sigma=SIGMA, flux=1e4, background=5.0), n, axis=0)
@@ -46,19 +49,18 @@ def test_adaptive_threshold_removes_background_bias_under_noise(spots):
     cog_bias = np.linalg.norm(errors["cog"].mean(axis=0))
     assert cog_bias > 0.7
     for name in ("tcog", "atcog"):
-        mean = errors[name].mean(axis=0)
-        sem = errors[name].std(axis=0, ddof=1) / np.sqrt(n)
-        assert np.linalg.norm(mean) < 0.05 * cog_bias, name
-        assert (np.abs(mean) < 0.05 * cog_bias + 5 * sem).all(), name
+        check_mean(errors[name], 0.0, slack=0.05 * cog_bias / np.sqrt(2), p_false=1e-6)
 
 
 def test_border_statistics_match_gaussian_noise():
     rng = np.random.default_rng(32)
     windows = 100.0 + rng.normal(0.0, 4.0, (200, 32, 32))
     bkg, sigma = border_statistics(windows)
-    # 240 border pixels per window: the median's sd is ~0.32 px-units, MAD's relative sd ~7 %; 200 windows.
-    assert abs(bkg.mean() - 100.0) < 0.1
-    assert abs(sigma.mean() / 4.0 - 1.0) < 0.02
+    # 240 border pixels per window, 200 windows: the median of a symmetric law is unbiased; 1.4826 MAD is
+    # consistent for the sd, its finite-sample bias at 240 pixels below 0.5 % (Croux & Rousseeuw 1992:
+    # a factor ~ n / (n - 0.8)), allowed as slack. The means are checked against their Student-t bounds.
+    check_mean(bkg, 100.0, p_false=1e-6)
+    check_mean(sigma / 4.0, 1.0, slack=0.005, p_false=1e-6)
 
 
 def test_cog_of_frame_corner_window_equals_full_frame_float64_sum(spots):
@@ -84,7 +86,8 @@ def test_estimate_is_invariant_to_photon_scale(name, spots):
 def test_gfit_shot_noise_variance_matches_least_squares_closed_form(spots):
     # Pure shot noise, no background: unweighted least squares on a Gaussian spot has variance
     # (16/9) s_a^2 / N per axis (Mortensen et al. 2010, eq. 5 with b = 0), s_a^2 = s^2 + 1/12 px^2.
-    # 500 repeats x 2 axes: the sample variance has ~4.5 % relative sd; the band is +-20 %.
+    # 500 repeats x 2 axes: the sample sd against its chi-square interval (about +-10 %) and the mean
+    # against zero, each at a false-failure probability of 1e-3.
     rng = np.random.default_rng(34)
     n, photons, truth = 500, 1e4, np.array([15.37, 16.21])
     clean = np.repeat(spots(truth[0], truth[1], sigma=SIGMA, flux=photons), n, axis=0)
@@ -92,23 +95,23 @@ def test_gfit_shot_noise_variance_matches_least_squares_closed_form(spots):
     assert result.count(Flag.FALLBACK) == 0
     err = result.xy - truth
     closed = 16 / 9 * (SIGMA**2 + 1 / 12) / photons
-    ratio = err.var(axis=0, ddof=1) / closed
-    assert ((ratio > 0.8) & (ratio < 1.2)).all(), ratio
-    assert (np.abs(err.mean(axis=0)) < 4 * np.sqrt(closed / n)).all()
+    check_sd(err, np.sqrt(closed), p_false=1e-3)
+    check_mean(err, 0.0, sd=np.sqrt(closed), p_false=1e-3)
 
 
 def test_gfit_uncertainty_matches_scatter_under_white_noise(spots):
     # Background-dominated Gaussian noise (sd 10 per pixel): least squares is the ML fit, and its variance
     # is the background-limited closed form 8 pi s_a^4 b / N^2 (Thompson et al. 2002; Mortensen eq. 5 with
-    # b the pixel variance). Both the scatter and the reported sigma_xy match it within 15 %.
+    # b the pixel variance). The scatter matches it within the chi-square interval of 500 repeats (about
+    # +-10 % at a false-failure probability of 1e-3); the reported sigma_xy is that closed form evaluated at
+    # each fit's flux, width and noise estimate, which vary by well under 1 % here: within 2 %.
     rng = np.random.default_rng(35)
     n, photons, noise, truth = 500, 2e4, 10.0, np.array([15.81, 15.12])
     clean = np.repeat(spots(truth[0], truth[1], sigma=SIGMA, flux=photons, background=50.0), n, axis=0)
     result = estimator.get("gfit").estimate(clean + rng.normal(0.0, noise, clean.shape))
     closed = np.sqrt(8 * np.pi * (SIGMA**2 + 1 / 12) ** 2 * noise**2 / photons**2)
-    scatter = (result.xy - truth).std(axis=0, ddof=1)
-    np.testing.assert_allclose(scatter / closed, 1.0, atol=0.15)
-    np.testing.assert_allclose(np.median(result.sigma_xy, axis=0) / closed, 1.0, atol=0.15)
+    check_sd(result.xy - truth, closed, p_false=1e-3)
+    np.testing.assert_allclose(np.median(result.sigma_xy, axis=0) / closed, 1.0, atol=0.02)
 
 
 def test_gfit_fallback_is_counted_and_returns_the_start(spots):
@@ -135,7 +138,12 @@ def test_gfit_circular_and_elliptical_agree_on_a_round_spot(spots):
 def test_gaussian_profile_derivatives_match_finite_differences():
     c, ls, h = np.array([7.3, 0.2]), np.log(np.array([1.4, 0.7])), 1e-6
     e, de_dc, de_dls = gaussian_profile(c, ls, 16)
-    np.testing.assert_allclose(e.sum(axis=1), [1.0, 0.5 + 0.5 * 0.61], atol=0.2)
+    # The pixels 0..15 span [-0.5, 15.5]: the flux inside is ndtr((15.5 - c) / s) - ndtr((-0.5 - c) / s),
+    # ndtr(1) exactly for the second profile (its left edge one sigma from the centre). The per-pixel terms
+    # telescope to that up to the rounding of 16 float64 differences (~1e-15).
+    inside = ndtr((15.5 - c) / np.exp(ls)) - ndtr((-0.5 - c) / np.exp(ls))
+    np.testing.assert_allclose(inside[1], ndtr(1.0), rtol=0, atol=1e-15)
+    np.testing.assert_allclose(e.sum(axis=1), inside, rtol=0, atol=1e-14)
     fd_c = (gaussian_profile(c + h, ls, 16)[0] - gaussian_profile(c - h, ls, 16)[0]) / (2 * h)
     fd_ls = (gaussian_profile(c, ls + h, 16)[0] - gaussian_profile(c, ls - h, 16)[0]) / (2 * h)
     np.testing.assert_allclose(de_dc, fd_c, rtol=0, atol=1e-8)

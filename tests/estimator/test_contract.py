@@ -50,13 +50,14 @@ def noiseless_tolerance(name: str, est: estimator.Estimator) -> float:
 
 
 def make(name: str) -> estimator.Estimator:
+    """The estimator ``name``; one that is expected but not registered, or that cannot be built (a learned
+    estimator whose shipped checkpoint is missing), fails the test: it is a broken estimator, not one to skip."""
     if name not in estimator.names():
-        pytest.skip(f"estimator {name!r} is not importable yet")
+        pytest.fail(f"estimator {name!r} is not registered (registered: {', '.join(estimator.names())})")
     try:
         return estimator.get(name)
     except FileNotFoundError as err:
-        # A learned estimator without its trained artefact (e.g. a checkpoint) cannot be built yet.
-        pytest.skip(f"estimator {name!r} lacks a file it needs: {err}")
+        pytest.fail(f"estimator {name!r} cannot be built: a file it needs is missing: {err}")
 
 
 def noisy_batch(spots, rng: np.random.Generator, n: int) -> np.ndarray:

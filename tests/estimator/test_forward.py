@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from stat_checks import check_mean, check_sd
 
 from estimator import Flag
 from estimator.bound import crlb
@@ -53,10 +54,11 @@ def test_shift_forward_equals_the_spot_model_over_the_data_set_range(dtype):
 
 
 def test_mle_with_the_shift_forward_reaches_the_bound():
-    """200 noisy repeats of one aberrated ~20 dB spot (16 px window, 48 pupil samples): unbiased within 4
-    standard errors, the standard deviation per axis within 15 % of the bound (3 standard errors) and the
-    reported sigma the bound to 2 %; on 10 of the windows the positions equal the full model's fits to
-    0.05 of the bound (both stop within ltol = 1e-6 of the maximum)."""
+    """200 noisy repeats of one aberrated ~20 dB spot (16 px window, 48 pupil samples): the mean error zero
+    within its normal bound (standard error sigma / sqrt(n), false-failure probability 1e-4: ~4 standard
+    errors), the standard deviation per axis the bound within its chi-square interval (1e-3: about +-16 %)
+    and the reported sigma the bound to 2 %; on 10 of the windows the positions equal the full model's fits
+    to 0.05 of the bound (both stop within ltol = 1e-6 of the maximum)."""
     rng = np.random.default_rng(77)
     n = 200
     small = dict(window=16, numerics=Numerics(pupil_samples=48))
@@ -71,8 +73,8 @@ def test_mle_with_the_shift_forward_reaches_the_bound():
     bound = crlb(seidel[None], truth[None], 5e3, 2.0, 3.0, model=shift.model)
     sigma = np.array([bound.sigma_x[0], bound.sigma_y[0]])
     err = result.xy - truth
-    assert np.all(np.abs(err.mean(axis=0)) < 4 * sigma / math.sqrt(n))
-    np.testing.assert_allclose(err.std(axis=0, ddof=1) / sigma, 1.0, atol=0.15)
+    check_mean(err, 0.0, sd=sigma, p_false=1e-4)
+    check_sd(err, sigma, p_false=1e-3)
     np.testing.assert_allclose(result.sigma_xy.mean(axis=0) / sigma, 1.0, atol=0.02)
     full = MaximumLikelihood(**small).estimate(windows[:10], priors[:10])
     assert np.all(np.abs(full.xy - result.xy[:10]) < 0.05 * sigma)

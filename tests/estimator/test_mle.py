@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from stat_checks import check_mean, check_sd
 
 from estimator import Flag
 from estimator.bound import crlb
@@ -60,8 +61,10 @@ def test_mle_uncertainty_is_the_bound_at_the_solution(mle):
 
 
 def test_mle_on_noisy_repeats_is_unbiased_and_reaches_the_crlb(small_mle):
-    """1000 noisy repeats of one aberrated spot (~20 dB): mean error within 4 standard errors of zero and
-    the empirical standard deviation per axis within 8 % of the bound (its standard error is 2.2 %).
+    """1000 noisy repeats of one aberrated spot (~20 dB): the mean error zero within its normal bound
+    (standard error sigma / sqrt(n), false-failure probability 1e-4: ~4 standard errors) and the empirical
+    standard deviation per axis the bound within its chi-square interval (1e-3: about +-7.4 %; its standard
+    error is 2.2 %).
 
     The shifted-Poisson score has exactly the covariance of its Fisher matrix, so the fit's asymptotic
     variance is the bound itself; 5000 e- keeps the fit in the asymptotic regime.
@@ -77,8 +80,8 @@ def test_mle_on_noisy_repeats_is_unbiased_and_reaches_the_crlb(small_mle):
     bound = crlb(seidel[None], truth[None], 5e3, 2.0, 3.0, model=small_mle.model)
     err = result.xy - truth
     sigma = np.array([bound.sigma_x[0], bound.sigma_y[0]])
-    assert np.all(np.abs(err.mean(axis=0)) < 4 * sigma / math.sqrt(n))
-    np.testing.assert_allclose(err.std(axis=0, ddof=1) / sigma, 1.0, atol=0.08)
+    check_mean(err, 0.0, sd=sigma, p_false=1e-4)
+    check_sd(err, sigma, p_false=1e-3)
 
 
 def test_mle_flags_every_all_background_window(mle):
@@ -176,13 +179,14 @@ def test_evaluation_against_the_bound_on_a_generated_split(tmp_path):
 
 
 def test_perturb_priors_has_relative_std_gamma():
-    """S (1 + gamma eps): the relative change has mean 0 and std gamma (n = 1e5: 4 standard errors)."""
+    """S (1 + gamma eps): the relative change is normal with mean 0 and sd gamma (n = 1e5; false-failure
+    probability 1e-4 for each check)."""
     from estimator.bound_eval import perturb_priors
 
     seidel = np.full((20_000, 5), 2.0)
     rel = perturb_priors(seidel, 0.1, np.random.default_rng(9)) / seidel - 1.0
-    assert abs(rel.mean()) < 4 * 0.1 / math.sqrt(rel.size)
-    assert abs(rel.std() / 0.1 - 1.0) < 4 / math.sqrt(2 * rel.size)
+    check_mean(rel.reshape(-1), 0.0, sd=0.1, p_false=1e-4)
+    check_sd(rel.reshape(-1), 0.1, mean=0.0, p_false=1e-4)
 
 
 def test_from_dataset_config_uses_the_manifest_optics_and_noise():

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import distributed  # noqa: F401  (a declared test dependency: its absence is an error, not a skip)
 import pytest
 from render_helpers import SCENE_49, SMALL
 
 from simulator.campaign import verify_campaign
 from simulator.campaign.manifest import file_sha256
 from simulator.cli import main
-
-pytest.importorskip("distributed")
 
 
 def _render(out: Path, *extra: str) -> list[str]:

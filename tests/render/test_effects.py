@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from render_helpers import SCENE_49, quiet_scene, small_scene
+from stat_checks import check_mean, check_sd, check_variance
 
 from simulator.render import FrameRenderer
 
@@ -43,17 +44,17 @@ def test_background_with_shot_noise_raises_the_mean_by_the_level() -> None:
     image, truth = renderer(1)
     far = image[:, 200:]  # no spot window reaches x >= 200 on this small frame
     assert truth["spots"][1]["window_origin_px"][0] + 32 < 200
-    n = far.size
-    assert far.mean() == pytest.approx(20.0, abs=5 * np.sqrt(20.0 / n))
-    assert far.var() == pytest.approx(20.0, abs=5 * np.sqrt((2 * 20.0**2 + 20.0) / n))
+    # Poisson(20) pixels: mean and variance 20, fourth central moment 20 + 3 20^2 (false-failure 1e-6 each)
+    check_mean(far.reshape(-1), 20.0, sd=np.sqrt(20.0), p_false=1e-6)
+    check_variance(far.reshape(-1), 20.0, 20.0 + 3 * 20.0**2, p_false=1e-6)
 
 
 def test_read_noise_has_its_variance_and_no_mean() -> None:
     renderer = FrameRenderer(quiet_scene(overrides=["noise.read.sigma_e=4.0"]))
     image = renderer(0)[0].astype(np.float64) - _expected(renderer, 0)
-    n = image.size
-    assert abs(image.mean()) < 5 * 4.0 / np.sqrt(n)
-    assert image.var() == pytest.approx(16.0, abs=5 * 16.0 * np.sqrt(2.0 / n))
+    # N(0, 4^2) pixels: mean zero and sd 4 (false-failure 1e-6 each)
+    check_mean(image.reshape(-1), 0.0, sd=4.0, p_false=1e-6)
+    check_sd(image.reshape(-1), 4.0, p_false=1e-6)
 
 
 def test_adc_gives_integer_codes_in_range() -> None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy import stats
+from stat_checks import check_counts, check_mean, check_variance
 
 from simulator.render.shot import GUIDE_CELLS, MAX_TABLE_LEVEL, flat_poisson, frame_shot_noise, poisson_inverse_table
 
@@ -13,18 +14,15 @@ def test_flat_poisson_matches_poisson_pmf(level: float) -> None:
     n = 1_000_000
     counts = flat_poisson(level, n, np.random.default_rng(11))
     assert np.all(counts == np.round(counts)) and counts.min() >= 0
-    # Mean and variance within 5 standard errors (var of the sample variance ~ (2 lam^2 + lam) / n).
-    assert abs(counts.mean() - level) < 5 * np.sqrt(level / n)
-    assert abs(counts.var() - level) < 5 * np.sqrt((2 * level**2 + level) / n)
-    # Every count with at least 50 expected occurrences: observed within 5 binomial sigmas.
+    # Mean and variance of Poisson(lam): both lam, the fourth central moment lam + 3 lam^2.
+    check_mean(counts, level, sd=np.sqrt(level), p_false=1e-6)
+    check_variance(counts, level, level + 3 * level**2, p_false=1e-6)
+    # Every count with at least 50 expected occurrences: each within its binomial bound and the whole
+    # histogram by Pearson's chi-square (together at a false-failure probability of 1e-4).
     values, observed = np.unique(counts, return_counts=True)
     expected = n * stats.poisson.pmf(values, level)
-    sigma = np.sqrt(expected * (1 - expected / n))
-    keep = expected >= 50
-    assert keep.sum() >= 3
-    assert np.all(np.abs(observed[keep] - expected[keep]) < 5 * sigma[keep])
-    chi2 = np.sum((observed[keep] - expected[keep]) ** 2 / expected[keep])
-    assert stats.chi2.sf(chi2, keep.sum() - 1) > 1e-4
+    assert (expected >= 50).sum() >= 3
+    check_counts(observed, expected, min_expected=50, p_false=1e-4)
 
 
 def test_guide_table_agrees_with_cdf_inversion_everywhere() -> None:

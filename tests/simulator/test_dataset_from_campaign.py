@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from stat_checks import check_sd
 
 from estimator.base import window_frame_seidel
 from estimator.net.data import load_split as load_tensors
@@ -136,8 +137,9 @@ def test_conversion_is_reproducible_and_options_change_only_what_they_say(conver
     np.testing.assert_array_equal(a["truth_xy"] + a["origin_xy"], b["truth_xy"] + b["origin_xy"])
     np.testing.assert_array_equal(b["origin_xy"], window_origins(b["truth_xy"] + b["origin_xy"], 32, (2048, 2048))[0])
     np.testing.assert_array_equal(a["seidel"], b["seidel_truth"])
-    rel = b["seidel"] / b["seidel_truth"] - 1.0
-    assert 0.03 < np.sqrt(np.mean(rel ** 2)) < 0.07
+    # times 1 + 0.05 eps, eps ~ N(0, 1): the relative change has sd 0.05 about zero (chi-square, 1e-6)
+    rel = b["seidel"].astype(np.float64) / b["seidel_truth"] - 1.0
+    check_sd(rel.reshape(-1), 0.05, mean=0.0, p_false=1e-6)
 
 
 def test_bad_input_is_refused_naming_it(campaigns, tmp_path):

@@ -1,9 +1,17 @@
-"""Spots computed in the tests themselves: pixel-integrated 2-D Gaussians (erf), batched."""
+"""Shared by every test folder: ``tests/`` on ``sys.path`` for :mod:`stat_checks`, and the ``spots`` fixture:
+spots computed in the tests themselves, pixel-integrated 2-D Gaussians (erf), batched."""
 from __future__ import annotations
+
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.special import erf
+
+_TESTS = str(Path(__file__).resolve().parent)
+if _TESTS not in sys.path:
+    sys.path.insert(0, _TESTS)
 
 
 def gaussian_windows(

@@ -24,7 +24,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
-import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -32,6 +31,8 @@ from typing import Any
 import numpy as np
 from scipy.special import erf
 
+from benchmarks.harness import machine_record, time_calls
+from benchmarks.harness import write_report as _write_report
 from estimator.base import Estimator, Flag
 from estimator.classic import AdaptiveThresholdCoG, CenterOfGravity, IntensityWeightedCoG, ThresholdedCoG
 from estimator.gfit import GaussianFit
@@ -153,12 +154,8 @@ def time_estimators(spots: SpotSet, repeats: int = 3,
     for label, factory in (estimators or ESTIMATORS).items():
         est = factory()
         est.estimate(spots.windows[:64])
-        cpu, wall = [], []
-        for _ in range(repeats):
-            c0, w0 = time.process_time(), time.perf_counter()
-            result = est.estimate(spots.windows)
-            cpu.append(time.process_time() - c0)
-            wall.append(time.perf_counter() - w0)
+        timed = time_calls(lambda: est.estimate(spots.windows), repeats)
+        result, cpu, wall = timed.result, timed.cpu_s, timed.wall_s
         err = result.xy - spots.truth_xy
         rows.append({
             "estimator": label, "spots": n, "repeats": int(repeats), "cpu_s": cpu, "wall_s": wall,
@@ -213,13 +210,8 @@ def gfit_fallback_rates(photons: Sequence[float], n: int, rngs: Sequence[np.rand
 
 
 def machine_info() -> dict[str, Any]:
-    """CPU model, cores, load averages, BLAS thread setting and library versions."""
-    import scipy
-
-    from simulator.machine import machine_info as base_info
-
-    return base_info(openblas_num_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
-                     omp_num_threads=os.environ.get("OMP_NUM_THREADS"), scipy=scipy.__version__)
+    """:func:`benchmarks.harness.machine_record` with scipy (the BLAS thread settings are in every record)."""
+    return machine_record(libraries=("scipy",))
 
 
 def run_benchmark(timing_spots: int = 2000, fallback_spots: int = 1000,
@@ -253,7 +245,7 @@ def markdown_report(result: dict[str, Any]) -> str:
     lines = [
         "# Classic estimators: time per spot and GFit fallbacks",
         "",
-        "Regenerate with `python scripts/bench_classic.py` (logic in `estimator/classic_benchmark.py`).",
+        "Regenerate with `python scripts/bench_classic.py` (logic in `benchmarks/classic.py`).",
         "",
         f"Machine: {m['cpu']}, {m['logical_cores']} logical cores ({m['usable_cores']} usable), "
         f"OPENBLAS_NUM_THREADS={m['openblas_num_threads']}, numpy {m['numpy']}, scipy {m['scipy']}; load average "
@@ -297,9 +289,8 @@ def markdown_report(result: dict[str, Any]) -> str:
 def write_report(result: dict[str, Any], out_dir: str | os.PathLike,
                  stem: str = "classic-estimators") -> tuple[Path, Path]:
     """Write ``STEM.json`` and ``STEM.md`` into ``out_dir`` atomically; return their paths."""
-    from simulator.io.atomic import write_json_and_markdown
-
-    return write_json_and_markdown(out_dir, stem, result, markdown_report(result))
+    js, md = _write_report(out_dir, stem, result, markdown_report(result))
+    return js, md
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from simulator.optics import benchmark as bm
+from benchmarks import spot as bm
 
 TOP_KEYS = ("default", "default_rule", "matmul_gflops", "naive_fft", "numpy_mft", "machine", "geometry",
             "stop_geometry", "seed", "command", "rows", "reference", "target_centroid_px")

@@ -6,8 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from estimator import Flag
-from estimator.classic_benchmark import (
+from benchmarks.classic import (
     ESTIMATORS,
     fallback_spots,
     gaussian_windows,
@@ -16,6 +15,7 @@ from estimator.classic_benchmark import (
     run_benchmark,
     write_report,
 )
+from estimator import Flag
 from estimator.gfit import GaussianFit
 
 PHOTONS = (100.0, 1000.0)

@@ -1,7 +1,7 @@
 """The render-speed report lists the measured whole sequences (``bench_render.py --full-sequences``)."""
 from __future__ import annotations
 
-from simulator.render.benchmark import SEQUENCE_SCENES, main, markdown_report
+from benchmarks.render import SEQUENCE_SCENES, main, markdown_report
 
 
 def _result(sequences):

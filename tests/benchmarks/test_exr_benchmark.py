@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from simulator.io.benchmark import (
+from benchmarks.exr_io import (
     FRAME_KINDS,
     FrameRecipe,
     benchmark_frames,
@@ -49,7 +49,7 @@ def test_frames_are_seeded_and_of_the_declared_kinds():
 
 def test_report_has_every_case_with_consistent_sizes(result):
     assert set(result) == {"recipe", "seed", "repeats", "machine_before", "machine_after", "rows"}
-    assert set(result["machine_before"]) == MACHINE_KEYS == set(result["machine_after"])
+    assert MACHINE_KEYS <= set(result["machine_before"]) == set(result["machine_after"])
     assert [(r["frame"], r["compression"]) for r in result["rows"]] == [
         (kind, name) for kind in FRAME_KINDS for name in ("ZIP", "PIZ", "NONE")]
     for row in result["rows"]:

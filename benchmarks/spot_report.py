@@ -1,11 +1,12 @@
-"""Outputs of the spot-model accuracy-versus-time benchmark (:mod:`simulator.optics.benchmark`): the
-Markdown table, the plot and the JSON, from the result dictionary of ``run_benchmark``."""
+"""Outputs of the spot-model accuracy-versus-time benchmark (:mod:`benchmarks.spot`): the Markdown
+table, the plot and the JSON, from the result dictionary of ``run_benchmark``."""
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
-__all__ = ["row_line", "write_outputs"]
+from benchmarks.harness import write_report
+
+__all__ = ["row_line", "markdown_report", "write_outputs"]
 
 
 def _fmt(v, spec: str) -> str:
@@ -46,7 +47,8 @@ def _table(rows: list[dict], skip: int = 0) -> list[str]:
     return lines
 
 
-def _markdown(res: dict) -> str:
+def markdown_report(res: dict) -> str:
+    """The result as the Markdown page ``spot-accuracy-vs-time.md``."""
     d, mm, nv, npm, m = res["default"], res["matmul_gflops"], res["naive_fft"], res["numpy_mft"], res["machine"]
     g, sg = res["geometry"], res["stop_geometry"]
     refs = [r for r in res["rows"] if r["role"] in ("reference", "finer")]
@@ -102,7 +104,8 @@ def _markdown(res: dict) -> str:
     return "\n".join(out)
 
 
-def _plot(res: dict, path: Path) -> None:
+def _plot(res: dict):
+    """The figure: accuracy versus time without a stop, and the convergence in N."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,17 +154,10 @@ def _plot(res: dict, path: Path) -> None:
             title=f"convergence in N (q={q_stop} {rule_stop}; rings: some spots alias, error over the rest)")
     ax2.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return fig
 
 
 def write_outputs(result: dict, out_dir: Path | str) -> list[Path]:
-    """Write ``spot-accuracy-vs-time.{json,md,png}`` into ``out_dir``; return the paths."""
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths = [out / "spot-accuracy-vs-time.json", out / "spot-accuracy-vs-time.md",
-             out / "spot-accuracy-vs-time.png"]
-    paths[0].write_text(json.dumps(result, indent=1, default=float) + "\n")
-    paths[1].write_text(_markdown(result))
-    _plot(result, paths[2])
-    return paths
+    """Write ``spot-accuracy-vs-time.{json,md,png}`` into ``out_dir`` atomically; return the paths."""
+    return write_report(out_dir, "spot-accuracy-vs-time", result, markdown_report(result),
+                        figures={"spot-accuracy-vs-time.png": _plot(result)}, indent=1, default=float)

@@ -22,15 +22,15 @@ import argparse
 import dataclasses
 import os
 import tempfile
-import time
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from benchmarks.harness import Timer, machine_record
+from benchmarks.harness import write_report as _write_report
 from simulator.detector import Adc, DetectorNoise, FullWell, Gain, ReadNoise, ShotNoise
-from simulator.io.atomic import write_json_and_markdown
 from simulator.io.exr import compression_name, read_frame, write_frame
 
 __all__ = [
@@ -138,13 +138,12 @@ def benchmark_frames(recipe: FrameRecipe, rng: np.random.Generator) -> dict[str,
 
 
 def machine_info(folder: str | os.PathLike) -> dict[str, Any]:
-    """CPU model, cores, load averages, file system of ``folder`` and library versions."""
+    """:func:`benchmarks.harness.machine_record` with OpenEXR, plus the file system of ``folder`` and
+    OpenEXR's global thread count."""
     import OpenEXR
 
-    from ..machine import machine_info as base_info
-
-    return base_info(file_system=_file_system(folder), openexr=getattr(OpenEXR, "__version__", "unknown"),
-                     openexr_global_threads=OpenEXR.global_thread_count())
+    return machine_record(libraries=("openexr",), file_system=_file_system(folder),
+                          openexr_global_threads=OpenEXR.global_thread_count())
 
 
 def _file_system(folder: str | os.PathLike) -> str:
@@ -177,15 +176,14 @@ def time_frame_io(image: np.ndarray, truth: dict[str, Any], path: str | os.PathL
         raise ValueError(f"repeats: {repeats!r} must be an integer >= 1")
     write_ms, read_ms = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        write_frame(path, image, truth, compression=compression)
-        t1 = time.perf_counter()
-        pixels, _ = read_frame(path)
-        t2 = time.perf_counter()
+        with Timer() as write:
+            write_frame(path, image, truth, compression=compression)
+        with Timer() as read:
+            pixels, _ = read_frame(path)
         if not np.array_equal(pixels.view(np.uint32), np.asarray(image, np.float32).view(np.uint32)):
             raise RuntimeError(f"{compression}: the pixels read back differ from those written")
-        write_ms.append((t1 - t0) * 1e3)
-        read_ms.append((t2 - t1) * 1e3)
+        write_ms.append(write.wall_s * 1e3)
+        read_ms.append(read.wall_s * 1e3)
     size = os.path.getsize(path)
     raw = 4 * image.size
     return {"compression": compression, "repeats": int(repeats),
@@ -245,7 +243,7 @@ def markdown_report(result: dict[str, Any]) -> str:
     lines = [
         f"# EXR frame cost: {n} x {n}",
         "",
-        "Regenerate with `python scripts/bench_exr.py` (logic in `simulator/io/benchmark.py`).",
+        "Regenerate with `python scripts/bench_exr.py` (logic in `benchmarks/exr_io.py`).",
         "",
         f"Frames (seed {result['seed']}): background {r['background_e']:g} e-/px, two Gaussian spots of "
         f"{r['spot_signal_e']:g} e- (sigma {r['spot_sigma_px']:g} px), shot noise and {r['read_noise_e']:g} e- "
@@ -278,7 +276,8 @@ def markdown_report(result: dict[str, Any]) -> str:
 
 def write_report(result: dict[str, Any], out_dir: str | os.PathLike, stem: str = "exr-io") -> tuple[Path, Path]:
     """Write ``STEM.json`` and ``STEM.md`` into ``out_dir`` atomically; return their paths."""
-    return write_json_and_markdown(out_dir, stem, result, markdown_report(result))
+    js, md = _write_report(out_dir, stem, result, markdown_report(result))
+    return js, md
 
 
 def main(argv: list[str] | None = None) -> int:

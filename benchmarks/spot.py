@@ -28,27 +28,27 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import datetime
+import logging
 import math
 import os
-import platform
-import statistics
 import sys
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..machine import cpu_model
-from .benchmark_report import row_line as _row_line
-from .benchmark_report import write_outputs
-from .numerics import Numerics
-from .pupil import alias_energy_fraction, make_pupil_grid, seidel_coefficients
-from .spot import SamplingError, SpotModel
+from benchmarks.harness import Timer, load_average, machine_record, time_calls
+from benchmarks.spot_report import row_line as _row_line
+from benchmarks.spot_report import write_outputs
+from simulator.optics.numerics import Numerics
+from simulator.optics.pupil import alias_energy_fraction, make_pupil_grid, seidel_coefficients
+from simulator.optics.spot import SamplingError, SpotModel
 
 __all__ = ["Geometry", "BenchmarkConfig", "quick_config", "spot_set", "centroids", "compare",
            "matmul_flops_per_spot", "run_benchmark", "write_outputs", "add_arguments", "run", "main",
            "DEFAULT_RULE", "ROW_KEYS"]
+
+logger = logging.getLogger(__name__)
 
 DEFAULT_RULE = ("fastest configuration by ms_per_spot_batched among the rows without a stop whose "
                 "centroid_err_px_max <= target_centroid_px and whose status is 'ok' (no spot of the set "
@@ -189,17 +189,9 @@ def _sync() -> None:
 
 
 def _median_time(fn, repeats: int, warmup: bool = True) -> float:
-    """Median wall time (s) of ``fn()`` over ``repeats`` calls, after one warm-up call."""
-    if warmup:
-        fn()
-    times = []
-    for _ in range(repeats):
-        _sync()
-        t0 = time.perf_counter()
-        fn()
-        _sync()
-        times.append(time.perf_counter() - t0)
-    return statistics.median(times)
+    """Median wall time (s) of ``fn()`` over ``repeats`` calls (Dr.Jit synchronised before each clock
+    reading), after one warm-up call."""
+    return time_calls(fn, repeats, warmup=int(warmup), sync=_sync).median_wall_s
 
 
 def _cycle(arr: np.ndarray, n: int) -> np.ndarray:
@@ -282,7 +274,7 @@ def measure_matmul(n: int, wq: int, batch: int, square: int, repeats: int,
                    rng: np.random.Generator) -> dict:
     """GFLOP/s of ``dr.matmul`` and numpy ``@``, float32 and float64, on the algorithm's batched shape
     ``(batch, N, N) x (batch, Wq, N)^T`` and on ``square x square`` matrices."""
-    from ..backend import drjit_llvm
+    from simulator.backend import drjit_llvm
 
     mod = drjit_llvm()
     import drjit as dr
@@ -307,7 +299,7 @@ def measure_matmul(n: int, wq: int, batch: int, square: int, repeats: int,
 def _numpy_rows(geometry: Geometry, nm: Numerics, seidel, centres, reference, point_reference,
                 cfg: BenchmarkConfig) -> tuple[dict, dict]:
     """Rows of the plain numpy MFT (at ``nm``) and of the paper's naive FFT, same keys as the sweep."""
-    from .reference import mft_windows, naive_fft_windows
+    from simulator.optics.reference import mft_windows, naive_fft_windows
 
     g = geometry
     grid = make_pupil_grid(nm.pupil_samples, g.w0_over_r, g.stop, nm.tail_amplitude)
@@ -346,15 +338,15 @@ def _numpy_rows(geometry: Geometry, nm: Numerics, seidel, centres, reference, po
 
 
 # ---------------------------------------------------------------------------------------------------
-def _machine(threads: int) -> dict:
-    model = cpu_model()
-    load = list(os.getloadavg())
-    cores = os.cpu_count() or 1
-    return {"cpu_model": model, "cores": cores, "drjit_threads": threads,
-            "numpy_blas_threads_env": os.environ.get("OPENBLAS_NUM_THREADS"), "platform": platform.platform(),
-            "python": platform.python_version(), "loadavg_start": load,
-            "shared_note": ("load average above the core count: the machine was shared and the timings are "
-                            "noisy") if load[0] > 0.75 * cores else ""}
+def _machine() -> dict:
+    """:func:`benchmarks.harness.machine_record` with Dr.Jit, plus this report's ``loadavg_start`` (the load
+    average at the start), ``numpy_blas_threads_env`` and ``shared_note``."""
+    record = machine_record(libraries=("drjit",), numpy_blas_threads_env=os.environ.get("OPENBLAS_NUM_THREADS"))
+    load, cores = record["load_average_1_5_15"], record["cores"] or 1
+    record["loadavg_start"] = load
+    record["shared_note"] = ("load average above the core count: the machine was shared and the timings are "
+                             "noisy") if load and load[0] > 0.75 * cores else ""
+    return record
 
 
 def _select_default(rows: list[dict], target: float) -> dict:
@@ -365,15 +357,14 @@ def _select_default(rows: list[dict], target: float) -> dict:
     return min(ok, key=lambda r: r["ms_per_spot_batched"])
 
 
-def run_benchmark(cfg: BenchmarkConfig, log=print, command: str = "") -> dict:
-    """Run the whole benchmark and return the result dictionary written by :func:`write_outputs`."""
-    from ..backend import drjit_llvm
+def run_benchmark(cfg: BenchmarkConfig, log=logger.info, command: str = "") -> dict:
+    """Run the whole benchmark and return the result dictionary written by :func:`write_outputs`; each
+    progress line goes to ``log`` (default: this module's logger, level INFO)."""
+    from simulator.backend import drjit_llvm
 
     drjit_llvm()
-    import drjit as dr
-
-    start = time.perf_counter()
-    machine = _machine(dr.thread_count())
+    elapsed = Timer().start()
+    machine = _machine()
     rng = np.random.default_rng(cfg.seed)
     seidel, centres = spot_set(cfg.geometry, cfg.n_random, rng)
     check_ms: dict = {}
@@ -426,7 +417,8 @@ def run_benchmark(cfg: BenchmarkConfig, log=print, command: str = "") -> dict:
     mm["ratio_default_to_drjit_same_dtype_limit"] = default["matmul_gflops_achieved"] / limit_same
     log("matmul GFLOP/s: " + ", ".join(f"{k}={v:.1f}" for k, v in mm.items() if isinstance(v, float)))
 
-    machine["loadavg_end"] = list(os.getloadavg())
+    machine["loadavg_end"] = load_average()
+    elapsed.stop()
     return {"schema": "doublespot.spot-accuracy-vs-time/1",
             "date_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
             "command": command, "seed": cfg.seed, "n_spots": int(seidel.shape[0]),
@@ -438,7 +430,7 @@ def run_benchmark(cfg: BenchmarkConfig, log=print, command: str = "") -> dict:
                           "stop_numerics": dataclasses.asdict(cfg.stop_reference),
                           "stop_finer": dataclasses.asdict(cfg.stop_finer)},
             "default": default, "matmul_gflops": mm, "naive_fft": naive, "numpy_mft": numpy_mft,
-            "machine": machine, "elapsed_s": time.perf_counter() - start, "rows": rows}
+            "machine": machine, "elapsed_s": elapsed.wall_s, "rows": rows}
 
 
 # ---------------------------------------------------------------------------------------------------

@@ -16,7 +16,6 @@ the whole-sequence figure measured rather than extrapolated. Run it on a quiet m
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import resource
 import shutil
@@ -28,11 +27,13 @@ from typing import Any
 
 import numpy as np
 
-from ..campaign import run_campaign
-from ..io import write_frame
-from ..scene import load_scene
-from .frame import FrameRenderer
-from .truth import frame_truth
+from benchmarks.harness import Timer, load_average, machine_record
+from benchmarks.harness import write_report as _write_report
+from simulator.campaign import run_campaign
+from simulator.io import write_frame
+from simulator.render.frame import FrameRenderer
+from simulator.render.truth import frame_truth
+from simulator.scene import load_scene
 
 __all__ = ["STEPS", "SEQUENCE_SCENES", "machine_info", "time_frame_steps", "time_campaign", "time_sequence",
            "run_benchmark", "markdown_report", "write_report", "main"]
@@ -43,12 +44,8 @@ SEQUENCE_SCENES = ("scenes/wedge-49px.toml", "scenes/wedge-115px.toml")
 
 
 def machine_info() -> dict[str, Any]:
-    """CPU model, logical cores, cores this process may use, load averages, library versions."""
-    import OpenEXR
-
-    from ..machine import machine_info as base_info
-
-    return base_info(openexr=getattr(OpenEXR, "__version__", "unknown"))
+    """:func:`benchmarks.harness.machine_record` with OpenEXR."""
+    return machine_record(libraries=("openexr",))
 
 
 def _stats(values: list[float]) -> dict[str, float]:
@@ -60,31 +57,30 @@ def time_frame_steps(renderer: FrameRenderer, n_frames: int, out_dir: str | os.P
     """Time each step of frames ``1 .. n_frames`` (frame 0 warms up and is reported as ``first_frame_s``)."""
     if n_frames < 1:
         raise ValueError(f"n_frames={n_frames} must be >= 1")
-    t0 = time.perf_counter()
-    renderer.render(0)
-    first = time.perf_counter() - t0
+    with Timer() as first:
+        renderer.render(0)
     times: dict[str, list[float]] = {step: [] for step in STEPS}
     total = []
     for index in range(1, n_frames + 1):
-        marks = [time.perf_counter()]
-        streams = renderer.streams(index)
-        tilts = renderer.tilts(index, streams)
-        marks.append(time.perf_counter())
-        traced = renderer.trace(tilts)
-        marks.append(time.perf_counter())
-        windows = renderer.spot_windows(traced)
-        marks.append(time.perf_counter())
-        expected, lit = renderer.expected_frame(windows)
-        marks.append(time.perf_counter())
-        image = renderer.detect(expected, lit, streams["detector"])
-        marks.append(time.perf_counter())
-        truth = frame_truth(renderer.scene, index, tilts, traced, windows, renderer.noise.unit)
-        write_frame(Path(out_dir) / f"bench_{index:06d}.exr", image, truth, compression=renderer.compression)
-        marks.append(time.perf_counter())
-        for step, a, b in zip(STEPS, marks[:-1], marks[1:]):
-            times[step].append(b - a)
-        total.append(marks[-1] - marks[0])
-    return {"frames": n_frames, "first_frame_s": first, "compression": renderer.compression,
+        clocks = {step: Timer() for step in STEPS}
+        with clocks["pointing"]:
+            streams = renderer.streams(index)
+            tilts = renderer.tilts(index, streams)
+        with clocks["trace"]:
+            traced = renderer.trace(tilts)
+        with clocks["spot_windows"]:
+            windows = renderer.spot_windows(traced)
+        with clocks["placement"]:
+            expected, lit = renderer.expected_frame(windows)
+        with clocks["detector"]:
+            image = renderer.detect(expected, lit, streams["detector"])
+        with clocks["exr_write"]:
+            truth = frame_truth(renderer.scene, index, tilts, traced, windows, renderer.noise.unit)
+            write_frame(Path(out_dir) / f"bench_{index:06d}.exr", image, truth, compression=renderer.compression)
+        for step, clock in clocks.items():
+            times[step].append(clock.wall_s)
+        total.append(sum(clock.wall_s for clock in clocks.values()))
+    return {"frames": n_frames, "first_frame_s": first.wall_s, "compression": renderer.compression,
             "steps": {step: _stats(v) for step, v in times.items()}, "total": _stats(total)}
 
 
@@ -93,11 +89,11 @@ def time_campaign(scene_path: str | os.PathLike, overrides: list[str], n_frames:
     """Wall time of an ``n_frames`` campaign with ``workers`` processes into the fresh folder ``out_dir``."""
     scene = load_scene(scene_path, overrides)
     renderer = FrameRenderer(scene)
-    start = time.time()
-    t0 = time.perf_counter()
-    run_campaign(renderer, n_frames, out_dir, workers=workers, scene_hash=scene.scene_hash, seed=renderer.seed,
-                 progress=False, compression=renderer.compression)
-    wall = time.perf_counter() - t0
+    start = time.time()  # epoch seconds, compared with the frames' modification times
+    with Timer() as clock:
+        run_campaign(renderer, n_frames, out_dir, workers=workers, scene_hash=scene.scene_hash, seed=renderer.seed,
+                     progress=False, compression=renderer.compression)
+    wall = clock.wall_s
     done = sorted(p.stat().st_mtime for p in Path(out_dir).glob("frame_*.exr"))
     result = {"workers": workers, "frames": n_frames, "wall_s": wall, "frames_per_s": n_frames / wall}
     if len(done) > workers and done[-1] > done[workers - 1]:
@@ -125,7 +121,7 @@ def time_sequence(scene_path: str | os.PathLike, workers: int = 2, out_dir: str 
 
     def sample() -> None:
         while not stop.wait(load_every_s):
-            samples.append(os.getloadavg()[0])
+            samples.append(load_average()[0])
 
     tmp = None if out_dir is not None else tempfile.mkdtemp(prefix="bench_sequence_")
     folder = Path(out_dir) if out_dir is not None else Path(tmp) / "frames"
@@ -240,10 +236,10 @@ def markdown_report(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def write_report(result: dict[str, Any], json_path: str | os.PathLike, md_path: str | os.PathLike) -> None:
-    """Write the result as JSON and Markdown."""
-    Path(json_path).write_text(json.dumps(result, indent=2) + "\n")
-    Path(md_path).write_text(markdown_report(result))
+def write_report(result: dict[str, Any], out_dir: str | os.PathLike, stem: str = "render-speed") -> tuple[Path, Path]:
+    """Write ``STEM.json`` and ``STEM.md`` into ``out_dir`` atomically; return their paths."""
+    js, md = _write_report(out_dir, stem, result, markdown_report(result))
+    return js, md
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -271,8 +267,6 @@ def main(argv: list[str] | None = None) -> int:
     result = run_benchmark(args.scene, args.frames, args.campaign_frames, tuple(args.workers), args.overrides,
                            full_sequences=SEQUENCE_SCENES if args.full_sequences else (),
                            full_workers=args.full_workers, full_frames=args.full_frames, full_out=args.full_out)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_report(result, out / "render-speed.json", out / "render-speed.md")
+    write_report(result, args.out)
     print(markdown_report(result))
     return 0

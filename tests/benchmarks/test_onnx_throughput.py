@@ -1,0 +1,88 @@
+"""ONNX throughput benchmark: consistent timing records, torch's thread count restored, the report page."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("onnx")
+pytest.importorskip("onnxruntime")
+
+from benchmarks.onnx_throughput import (  # noqa: E402
+    PAPER_EDGE_PROJECTION,
+    benchmark_report,
+    measure_throughput,
+    throughput_markdown,
+)
+from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation  # noqa: E402
+from estimator.net.onnx_export import export_onnx  # noqa: E402
+
+torch.set_num_threads(1)
+
+TINY = NetConfig(conv_channels=(4, 4, 8, 8, 8, 8), head_widths=(16, 8))
+NORM = Normalisation(image_mean=0.12, image_std=0.21, seidel_scale_rad=4 * np.pi, bias_scale_px=40.0)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    torch.manual_seed(0)
+    model = AberrationConditionedNet(TINY, NORM).eval()
+    return model, export_onnx(model, tmp_path_factory.mktemp("onnx") / "tiny.onnx")
+
+
+def test_throughput_records_are_consistent_and_restore_torch_threads(tiny):
+    """Each record's rate is batch / median call time, every case ran at least the minimum number of
+    calls, and torch's thread count is what it was before."""
+    model, path = tiny
+    before = torch.get_num_threads()
+    records = measure_throughput(model, path, batches=(1, 8), threads=(1, 2), rng=np.random.default_rng(0),
+                                 budget_s=0.05, min_calls=3, warmup=1)
+    assert torch.get_num_threads() == before
+    assert {(r["backend"], r["threads"], r["batch"]) for r in records} == {
+        (b, t, n) for b in ("pytorch", "onnxruntime") for t in (1, 2) for n in (1, 8)}
+    for r in records:
+        assert r["calls"] >= 3 and r["min_s"] <= r["median_s"]
+        assert r["spots_per_s"] == pytest.approx(r["batch"] / r["median_s"], rel=1e-12)
+        assert r["latency_ms"] == pytest.approx(1e3 * r["median_s"], rel=1e-12)
+
+
+def test_throughput_needs_an_explicit_generator_and_valid_cases(tiny):
+    model, path = tiny
+    with pytest.raises(ValueError, match="rng"):
+        measure_throughput(model, path)
+    with pytest.raises(ValueError, match="batches"):
+        measure_throughput(model, path, batches=(0,), rng=np.random.default_rng(0))
+    with pytest.raises(ValueError, match="threads"):
+        measure_throughput(model, path, threads=(0,), rng=np.random.default_rng(0))
+
+
+def test_markdown_has_a_row_per_record_and_the_paper_projection():
+    records = [{"backend": b, "threads": 1, "batch": n, "calls": 3, "median_s": 1e-3 * n, "min_s": 1e-3 * n,
+                "spots_per_s": 1e3, "latency_ms": float(n)} for b in ("pytorch", "onnxruntime") for n in (1, 64)]
+    parity = {"n": 8, "max_abs_diff_px": 1e-7, "max_abs_bias_px": 0.5, "tolerance_px": 1.5e-5, "ok": True}
+    machine = {"cpu_model": "cpu", "cores": 2, "load_average_before": [0.1, 0.2, 0.3],
+               "load_average_after": [0.2, 0.2, 0.3]}
+    report = {"command": "python scripts/bench_onnx.py", "model": "tiny", "opset": 17,
+              "versions": {"torch": "t", "onnxruntime": "o", "onnx": "x"}, "machine": machine,
+              "parity": {"random windows": parity}, "throughput": records,
+              "paper_edge_projection": PAPER_EDGE_PROJECTION}
+    text = throughput_markdown(report)
+    assert text.count("\n| pytorch |") == text.count("\n| onnxruntime |") == 2
+    assert "| random windows | 8 |" in text and PAPER_EDGE_PROJECTION["note"] in text
+
+
+def test_report_holds_parity_throughput_and_the_machine_before_and_after(tiny, tmp_path):
+    """The whole report on a tiny network: both parity checks pass, one record per case, the machine record
+    with its load average before and after, and a page that renders."""
+    model, _ = tiny
+    report = benchmark_report(model, "tiny", tmp_path / "tiny.onnx", "python scripts/bench_onnx.py",
+                              np.random.default_rng(1), batches=(1, 2), threads=(1,), budget_s=0.01, n_parity=8,
+                              n_spots=3)
+    assert set(report["parity"]) == {"random windows", "data-set spot windows"}
+    assert all(p["ok"] for p in report["parity"].values())
+    assert len(report["throughput"]) == 4
+    machine = report["machine"]
+    assert {"cpu_model", "cores", "torch", "torch_threads", "drjit_threads"} <= set(machine)
+    assert len(machine["load_average_before"]) == len(machine["load_average_after"]) == 3
+    assert "load_average_1_5_15" not in machine
+    assert "Model: tiny;" in throughput_markdown(report)
