@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import json
 from pathlib import Path
 
 import numpy as np
@@ -70,11 +69,13 @@ def pinned_row(name: str, fixture: dict[str, np.ndarray], config: dict) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.parse_args(argv)
+    from simulator.io.atomic import atomic_write_json, atomic_write_npz
+
     FIXTURES.mkdir(parents=True, exist_ok=True)
     fixtures = {}
     for name in SETS:
         fixtures[name] = make_fixture(name)
-        np.savez_compressed(FIXTURES / f"pin-{name}.npz", **fixtures[name])
+        atomic_write_npz(FIXTURES / f"pin-{name}.npz", fixtures[name], compressed=True)
     pins = {"format": "doublespot-pinned-accuracy/1", "command": "python scripts/pin_checkpoints.py",
             "n": N, "tolerance_relative": 0.05, "fixtures": {k: f"pin-{k}.npz" for k in SETS},
             "sets": {k: {kk: list(v) if isinstance(v, tuple) else v for kk, v in cfg.items()}
@@ -84,7 +85,7 @@ def main(argv: list[str] | None = None) -> int:
         row = pinned_row(est_name, fixtures[set_name], SETS[set_name])
         pins["estimators"][est_name] = {"fixture": set_name, **row}
         print(f"{est_name:12s} on pin-{set_name}: RMSE {row['rmse_px']:.4f} px, RMSE/CRLB {row['rmse_over_crlb']:.3f}")
-    (FIXTURES / "pinned-accuracy.json").write_text(json.dumps(pins, indent=2) + "\n")
+    atomic_write_json(FIXTURES / "pinned-accuracy.json", pins, indent=2)
     print(f"wrote {FIXTURES}/pin-*.npz and pinned-accuracy.json")
     return 0
 

@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import shutil
 from pathlib import Path
 
 from estimator.net.checkpoint import release_checkpoint
+from simulator.io.atomic import atomic_copy_file, atomic_write_json
 
 
 def main(argv=None) -> int:
@@ -42,7 +42,7 @@ def main(argv=None) -> int:
     for folder, tag in stages:
         for name, suffix in (("train_log.jsonl", ".train_log.jsonl"), ("curves.png", ".curves.png")):
             if (folder / name).exists():
-                shutil.copyfile(folder / name, str(stem) + tag + suffix)
+                atomic_copy_file(folder / name, str(stem) + tag + suffix)
     info = {
         "checkpoint": dest.name,
         "train_command": args.command,
@@ -57,7 +57,7 @@ def main(argv=None) -> int:
         "torch_version": str(state["torch_version"]),
         "net_config": state["net_config"],
     }
-    Path(str(stem) + ".json").write_text(json.dumps(info, indent=2) + "\n")
+    atomic_write_json(str(stem) + ".json", info, indent=2)
     print(json.dumps({k: info[k] for k in ("best_epoch", "best_val_rmse_px", "epochs_at_best")}))
     return 0
 

@@ -20,6 +20,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="paper: eq. 6, CoG bias from five Seidel numbers (net-paper); robust: offset from a "
                              "robust start, window-frame aberration at any azimuth, level features, per-axis "
                              "sigma by Gaussian NLL (net; docs/network.md). Default paper")
+    parser.add_argument("--start-input", action="store_true",
+                        help="robust design: the start's offset from the window centre is an input (two more level "
+                             "features), so the network can undo the start's scatter at low SNR (docs/network.md); "
+                             "--init from a network without it starts with those inputs' weights at 0")
     parser.add_argument("--nll-beta", type=float, default=0.0,
                         help="robust design: beta of the beta-NLL loss, 0 = plain Gaussian NLL (default 0)")
     parser.add_argument("--no-dropout", action="store_true",
@@ -51,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     config = TrainConfig(
         data_dir=args.data,
         out_dir=args.out,
-        net=NetConfig(condition=not args.no_condition, design=args.design,
+        net=NetConfig(condition=not args.no_condition, design=args.design, start_input=args.start_input,
                       **(dict(conv_dropout=0.0, attention_dropout=0.0, head_dropout=0.0) if args.no_dropout else {})),
         epochs=args.epochs,
         batch_size=args.batch,

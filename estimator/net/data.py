@@ -48,18 +48,30 @@ class SpotTensors:
         return SpotTensors(*(t.to(device) for t in (self.windows, self.seidel, self.bias_px, self.index)))
 
 
+def open_dataset(data_dir: str | Path):
+    """The checked data set in ``data_dir`` (:meth:`simulator.dataset.model.Dataset.open`); a failure is
+    raised as the same error class with ``data_dir: `` in front."""
+    from simulator.dataset.model import Dataset
+    from simulator.errors import InputError
+
+    try:
+        return Dataset.open(data_dir)
+    except InputError as error:
+        raise type(error)(f"data_dir: {error}") from None
+
+
 def shard_paths(data_dir: str | Path, split: str) -> list[Path]:
     """The shard files of ``split`` that ``manifest.json`` lists, in its order, each checked against the
-    manifest's sha256 first (:func:`simulator.dataset.manifest.verified_paths`): files the manifest does
-    not list are never used, and an unfinished data set is refused. Raises a ``ValueError`` naming the
-    folder, the split or the file."""
-    from simulator.dataset.manifest import verified_paths
+    manifest's sha256 first (:meth:`simulator.dataset.model.Dataset.verified_paths`): files the manifest
+    does not list are never used, and an unfinished data set is refused. Raises a ``ValueError`` naming
+    the folder, the split or the file."""
     from simulator.errors import InputError
 
     if split not in SPLITS:
         raise ValueError(f"split = {split!r}: must be one of {SPLITS}")
+    dataset = open_dataset(data_dir)
     try:
-        return verified_paths(data_dir, split)
+        return dataset.verified_paths(split)
     except InputError as error:
         raise type(error)(f"data_dir: {error}") from None
 
@@ -135,24 +147,22 @@ def fit_normalisation(train: SpotTensors, seidel_scale_rad: float = 4.0 * math.p
 def dataset_config(data_dir: str | Path) -> dict:
     """The generator settings of a data set: the manifest's ``config`` (``doublespot dataset``), or for a
     set cut from campaign frames (``doublespot dataset-from-campaign``) its ``optics`` (no ``config``;
-    its priors are window-frame, so no ``random_azimuth``)."""
-    import json
-
-    path = Path(data_dir) / "manifest.json"
-    if not path.is_file():
-        raise ValueError(f"data_dir = {str(data_dir)!r}: no manifest.json (not a data set folder)")
-    manifest = json.loads(path.read_text())
-    return dict(manifest.get("config") or manifest.get("optics") or {})
+    its priors are window-frame, so no ``random_azimuth``): :meth:`DatasetManifest.generator_settings
+    <simulator.dataset.model.DatasetManifest.generator_settings>` of the checked manifest."""
+    return open_dataset(data_dir).manifest.generator_settings()
 
 
-def load_robust_split(data_dir: str | Path, split: str, limit: int | None = None) -> SpotTensors:
+def load_robust_split(data_dir: str | Path, split: str, limit: int | None = None,
+                      start_input: bool = False) -> SpotTensors:
     """One split prepared for the robust design (``estimator.net.inputs``): ``windows`` are the prepared
-    windows, ``seidel`` the ``(n, 8)`` condition, ``bias_px`` the target offset ``truth + tilt - start``.
+    windows, ``seidel`` the ``(n, 8)`` condition (``(n, 10)`` with ``start_input``), ``bias_px`` the target
+    offset ``truth + tilt - start``.
 
     Positions and the target are formed in float64 and stored as float32 (a target of a few px keeps
     ~1e-6 px). The azimuth is the shards' ``azimuth_rad`` where the generator drew random azimuths (its
-    ``config.random_azimuth``, priors in the field frame), else 0: a set cut from campaign frames holds
-    window-frame priors already (``doublespot dataset-from-campaign``), which must not be rotated again.
+    ``config.random_azimuth``) or used one fixed azimuth (``config.azimuth_rad``), priors in the field frame;
+    else 0: a set cut from campaign frames holds window-frame priors already (``doublespot
+    dataset-from-campaign``), which must not be rotated again.
     """
     from estimator.net.inputs import prepare
 
@@ -160,7 +170,7 @@ def load_robust_split(data_dir: str | Path, split: str, limit: int | None = None
         raise ValueError(f"limit = {limit}: must be >= 1 or None")
     config = dataset_config(data_dir)
     p = float(config.get("pixels_per_lambda_f_over_d", 1.5))
-    rotated = bool(config.get("random_azimuth", False))
+    rotated = bool(config.get("random_azimuth", False)) or config.get("azimuth_rad") is not None
     parts: dict[str, list[np.ndarray]] = {"windows": [], "seidel": [], "bias_px": [], "index": []}
     n = 0
     for path in shard_paths(data_dir, split):
@@ -174,7 +184,7 @@ def load_robust_split(data_dir: str | Path, split: str, limit: int | None = None
             truth = shard["truth_xy"][:take].astype(np.float64)
             azimuth = shard["azimuth_rad"][:take] if rotated else np.zeros(take)
             index = shard["index"][:take]
-        prepared = prepare(windows, seidel, azimuth, p)
+        prepared = prepare(windows, seidel, azimuth, p, start_input)
         parts["windows"].append(prepared.windows)
         parts["seidel"].append(prepared.condition)
         parts["bias_px"].append((truth + prepared.tilt_xy - prepared.start_xy).astype(np.float32))

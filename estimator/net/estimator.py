@@ -25,7 +25,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from estimator.base import Estimate, Estimator, Flag, register, window_centre, window_frame_seidel
+from estimator.base import AZIMUTH, PRIORS, Estimate, Estimator, Flag, register, window_centre, window_frame_seidel
 from estimator.classic import weighted_centroid
 
 __all__ = ["CHECKPOINT_DIR", "DEFAULT_CHECKPOINTS", "NetEstimator", "NoTokenNetEstimator", "PaperNetEstimator"]
@@ -70,6 +70,8 @@ class NetEstimator(Estimator):
         When the checkpoint's network was trained with (or without) the condition token contrary to the
         estimator's name.
     """
+
+    needs: ClassVar[frozenset[str]] = frozenset({PRIORS, AZIMUTH})  # its own optics: the checkpoint's
 
     checkpoint: str | Path = DEFAULT_CHECKPOINTS["net"]
     device: str = "cpu"
@@ -155,6 +157,8 @@ class PaperNetEstimator(NetEstimator):
 class NoTokenNetEstimator(NetEstimator):
     """The same network trained without the condition token (ablation): ``CoG - bias(window)``; the
     priors are validated and ignored. Default checkpoint ``estimator/net/checkpoints/net-notoken.pt``."""
+
+    needs: ClassVar[frozenset[str]] = frozenset({AZIMUTH})  # the priors are ignored
 
     checkpoint: str | Path = DEFAULT_CHECKPOINTS["net-notoken"]
 

@@ -15,7 +15,14 @@ whole-window centre of gravity (paper eq. 6). For each window it computes:
 - **two level features**: ``log10(A)`` with ``A = max(peak - background, 1e-3)`` e- the spot's peak above
   the border median, and ``log10(max(sigma, 1e-3) / A)`` with ``sigma`` the border noise: the absolute signal
   and noise levels that a peak-normalised window hides;
-- **the prepared window** ``(window - background) / A`` (float32: O(1) values, relative rounding 6e-8).
+- **the prepared window** ``(window - background) / A`` (float32: O(1) values, relative rounding 6e-8);
+- with ``start_input`` (``NetConfig.start_input``), **two start features** ``(start_xy - c) / 4 px``, the
+  start's offset from the window centre ``c``. The offset to learn is ``truth - start``: at low SNR the
+  thresholded start scatters by several px with the few noise and signal pixels that pass the threshold,
+  a non-linear function of the window that a network given only the window and the level cannot
+  reconstruct, so without this input the start's scatter passes into the position almost unchanged
+  (measured on the faint test spots: the error of the position followed that of the start with slope
+  0.93-1.0). Given the start, the network can cancel it and locate the spot from the window itself.
 
 The network predicts the offset ``truth + tilt_xy - start_xy`` and a per-axis log sigma; the position is
 ``start_xy + offset - tilt_xy`` in float64. ``targets`` builds the training labels the same way, so
@@ -30,7 +37,7 @@ import numpy as np
 
 from estimator.base import Flag
 from estimator.classic import border_statistics, weighted_centroid
-from estimator.net.model import N_ABERRATION, N_CONDITION_ROBUST, WINDOW_PX
+from estimator.net.model import N_ABERRATION, N_CONDITION_ROBUST, N_START, START_SCALE_PX, WINDOW_PX
 
 __all__ = ["RobustInputs", "prepare", "tilt_shift_px"]
 
@@ -53,7 +60,8 @@ class RobustInputs:
     windows : numpy.ndarray
         ``(B, 32, 32)`` float32 prepared windows.
     condition : numpy.ndarray
-        ``(B, 8)`` float32: six window-frame aberration components (rad) and two level features.
+        ``(B, 8)`` float32: six window-frame aberration components (rad) and two level features; ``(B, 10)``
+        with the two start features.
     start_xy : numpy.ndarray
         ``(B, 2)`` float64 robust start, window px.
     tilt_xy : numpy.ndarray
@@ -77,9 +85,10 @@ def tilt_shift_px(seidel: np.ndarray, azimuth_rad: np.ndarray, pixels_per_lambda
 
 
 def prepare(windows: np.ndarray, priors: np.ndarray, azimuth_rad: np.ndarray,
-            pixels_per_lambda_f_over_d: float) -> RobustInputs:
+            pixels_per_lambda_f_over_d: float, start_input: bool = False) -> RobustInputs:
     """The robust design's inputs (module notes) for validated float64 ``(B, 32, 32)`` windows in e-,
-    ``(B, 5)`` field-frame Seidel priors (rad) and ``(B,)`` azimuths (rad)."""
+    ``(B, 5)`` field-frame Seidel priors (rad) and ``(B,)`` azimuths (rad); ``start_input`` appends the
+    two start features (a network of ``NetConfig(start_input=True)``)."""
     from simulator.optics.pupil import seidel_coefficients
 
     w = np.asarray(windows, dtype=np.float64)
@@ -90,8 +99,11 @@ def prepare(windows: np.ndarray, priors: np.ndarray, azimuth_rad: np.ndarray,
     amplitude = np.maximum(w.max(axis=(1, 2)) - background, FLOOR_E)
     level = np.stack([np.log10(amplitude), np.log10(np.maximum(sigma, FLOOR_E) / amplitude)], axis=1)
     frame = seidel_coefficients(np.asarray(priors, dtype=np.float64), np.asarray(azimuth_rad, dtype=np.float64))
-    condition = np.concatenate([frame[:, :N_ABERRATION], level], axis=1)
-    assert condition.shape[1] == N_CONDITION_ROBUST
+    parts = [frame[:, :N_ABERRATION], level]
+    if start_input:
+        parts.append((start - (WINDOW_PX - 1) / 2.0) / START_SCALE_PX)
+    condition = np.concatenate(parts, axis=1)
+    assert condition.shape[1] == N_CONDITION_ROBUST + (N_START if start_input else 0)
     prepared = (w - background[:, None, None]) / amplitude[:, None, None]
     flags = np.where(flags & int(Flag.NO_SIGNAL), np.uint8(Flag.NO_SIGNAL), np.uint8(0)).astype(np.uint8)
     return RobustInputs(

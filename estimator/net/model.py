@@ -42,6 +42,22 @@ N_LEVEL = 2
 border noise over that peak (``estimator.net.inputs``)."""
 
 N_CONDITION_ROBUST = N_ABERRATION + N_LEVEL
+"""Condition width of a robust network without the start input (``NetConfig.start_input`` False)."""
+
+N_START = 2
+"""Start features of a robust network with ``NetConfig.start_input``: the robust start's offset from the
+window centre, ``(x, y)`` in units of :data:`START_SCALE_PX` (``estimator.net.inputs``)."""
+
+START_SCALE_PX = 4.0
+"""Scale (px) of the start features: offsets of a few px become O(1) inputs."""
+
+
+def condition_width(config: "NetConfig") -> int:
+    """Width of the condition vector of a network of ``config``: five Seidel numbers (paper design), or six
+    aberration components, two level features and, with ``start_input``, two start features (robust)."""
+    if config.design != "robust":
+        return N_SEIDEL
+    return N_CONDITION_ROBUST + (N_START if config.start_input else 0)
 
 
 @dataclass(frozen=True)
@@ -96,6 +112,9 @@ class NetConfig:
     head_dropout: float = 0.5
     condition: bool = True
     design: str = "paper"
+    start_input: bool = False
+    """Robust design only: the start's offset from the window centre is an input (two more level-token
+    features), so that the network can undo the start's own scatter (``estimator.net.inputs``)."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "conv_channels", tuple(int(c) for c in self.conv_channels))
@@ -124,6 +143,9 @@ class NetConfig:
             )
         if self.design not in DESIGNS:
             raise ValueError(f"NetConfig.design = {self.design!r}: must be one of {DESIGNS}")
+        if not isinstance(self.start_input, bool) or (self.start_input and self.design != "robust"):
+            raise ValueError(f"NetConfig.start_input = {self.start_input!r}: true or false, and true only with "
+                             "design 'robust'")
         for name in ("conv_dropout", "attention_dropout", "head_dropout"):
             value = getattr(self, name)
             if not 0.0 <= value < 1.0:
@@ -139,7 +161,12 @@ class NetConfig:
         return self.conv_channels[-1]
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """The fields as a dict; ``start_input`` only when set, so that a network without it keeps the
+        ``net_config`` of checkpoints written before the field existed."""
+        d = asdict(self)
+        if not d["start_input"]:
+            del d["start_input"]
+        return d
 
     @classmethod
     def from_dict(cls, values: dict) -> "NetConfig":
@@ -195,7 +222,8 @@ class AberrationConditionedNet(nn.Module):
         robust = config.design == "robust"
         n_condition = N_ABERRATION if robust else N_SEIDEL
         self.condition_projection = nn.Linear(n_condition, width) if config.condition else None
-        self.level_projection = nn.Linear(N_LEVEL, width) if robust else None
+        n_level = condition_width(config) - N_ABERRATION
+        self.level_projection = nn.Linear(n_level, width) if robust else None
         self.encoder = nn.TransformerEncoderLayer(
             d_model=width,
             nhead=config.heads,
@@ -267,9 +295,10 @@ class AberrationConditionedNet(nn.Module):
         return self.head(spatial.flatten(1)) * self.bias_scale_px
 
     def _forward_robust(self, windows: torch.Tensor, condition: torch.Tensor | None) -> torch.Tensor:
-        if condition is None or condition.shape != (windows.shape[0], N_CONDITION_ROBUST):
+        width = condition_width(self.config)
+        if condition is None or condition.shape != (windows.shape[0], width):
             shape = None if condition is None else tuple(condition.shape)
-            raise ValueError(f"condition shape {shape}: expected ({windows.shape[0]}, {N_CONDITION_ROBUST})")
+            raise ValueError(f"condition shape {shape}: expected ({windows.shape[0]}, {width})")
         x = ((windows.to(torch.float32) - self.image_mean) / self.image_std).unsqueeze(1)
         tokens = self.backbone(x).flatten(2).transpose(1, 2) + self.position
         condition = condition.to(torch.float32)

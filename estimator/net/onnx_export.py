@@ -1,4 +1,4 @@
-"""ONNX deployment of the network: export, onnxruntime inference, parity with PyTorch, CPU throughput.
+"""ONNX deployment of the network: export, onnxruntime inference, parity with PyTorch.
 
 The exported graph is the whole :class:`~estimator.net.model.AberrationConditionedNet` in eval mode,
 preprocessing included (peak normalisation, standardisation, Seidel scaling and the output scale are
@@ -20,6 +20,7 @@ name          shape        dtype     meaning
 ============= ============ ========= =================================================================
 ``windows``   (B, 32, 32)  float32   prepared windows (background-subtracted, divided by the peak)
 ``condition`` (B, 8)       float32   six window-frame aberration components (rad) and two level features
+                                     (B, 10) with the two start features (``NetConfig.start_input``)
 ``offset``    (B, 4)       float32   offset (dx, dy) px from the robust start, and (log sigma_x, log sigma_y)
 ============= ============ ========= =================================================================
 
@@ -41,10 +42,8 @@ graph (:meth:`OnnxPredictor.__call__`), as in :class:`~estimator.net.predict.Net
 from __future__ import annotations
 
 import copy
+import io
 import json
-import os
-import statistics
-import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -53,14 +52,14 @@ import numpy as np
 import torch
 
 from estimator.net.checkpoint import load_checkpoint, model_from_checkpoint
-from estimator.net.model import N_CONDITION_ROBUST, N_SEIDEL, WINDOW_PX, AberrationConditionedNet
+from estimator.net.model import N_SEIDEL, WINDOW_PX, AberrationConditionedNet, condition_width
 from estimator.net.predict import batched, check_inputs, robust_positions
+from simulator.io.atomic import atomic_write_bytes
 
 __all__ = [
-    "ONNX_OPSET", "OPSET_RANGE", "PARITY_ATOL_PX", "PARITY_RTOL", "PAPER_EDGE_PROJECTION", "METADATA_PREFIX",
+    "ONNX_OPSET", "OPSET_RANGE", "PARITY_ATOL_PX", "PARITY_RTOL", "METADATA_PREFIX",
     "export_onnx", "export_checkpoint", "OnnxPredictor", "torch_bias", "parity", "parity_tolerance_px", "robust_parity",
     "spot_inputs", "random_inputs",
-    "measure_throughput", "throughput_markdown",
 ]
 
 ONNX_OPSET = 17
@@ -80,16 +79,6 @@ about 8 float32 epsilons. The bound leaves a factor of 10 or more over that and 
 
 METADATA_PREFIX = "doublespot."
 
-PAPER_EDGE_PROJECTION = {
-    "source": "paper Section 5 (projection, not a measurement)",
-    "assumed_compute_tops": 5.0,
-    "single_spot_latency_ms": (0.1, 0.5),
-    "throughput_hz": (2_000.0, 10_000.0),
-    "note": "5 TOPS space-grade edge processor with an order-of-magnitude penalty for memory bandwidth "
-            "and data transfer; 2.27 M parameters, 0.115 GFLOPs per forward pass",
-}
-"""The paper's edge-hardware projection, the reference the measured CPU numbers are set beside."""
-
 INPUT_NAMES = ("windows", "priors")
 OUTPUT_NAME = "bias_px"
 ROBUST_INPUT_NAMES = ("windows", "condition")
@@ -99,7 +88,7 @@ ROBUST_OUTPUT_NAME = "offset"
 def _io(model: AberrationConditionedNet) -> tuple[tuple[str, str], str, int]:
     """Input names, output name and condition width of ``model``'s design."""
     if model.config.design == "robust":
-        return ROBUST_INPUT_NAMES, ROBUST_OUTPUT_NAME, N_CONDITION_ROBUST
+        return ROBUST_INPUT_NAMES, ROBUST_OUTPUT_NAME, condition_width(model.config)
     return INPUT_NAMES, OUTPUT_NAME, N_SEIDEL
 
 
@@ -119,7 +108,7 @@ def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = 
     model : AberrationConditionedNet
         The network; it is copied, so its mode and device are left as they are.
     path : str or Path
-        Output ``.onnx`` file, written atomically (temporary file + rename).
+        Output ``.onnx`` file, written atomically (:func:`simulator.io.atomic.atomic_write_bytes`).
     opset : int
         ONNX opset in :data:`OPSET_RANGE` (default :data:`ONNX_OPSET`).
     metadata : dict, optional
@@ -141,7 +130,7 @@ def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = 
     net = copy.deepcopy(model).to("cpu").eval()
     inputs, output, width = _io(net)
     example = (torch.full((2, WINDOW_PX, WINDOW_PX), 10.0), torch.zeros(2, width))
-    tmp = path.with_name(path.name + ".tmp")
+    buffer = io.BytesIO()
     with warnings.catch_warnings():
         # The model's shape checks become trace constants: right for the fixed 32x32 window; the batch
         # axis is declared dynamic and tested at several sizes. The exporter's deprecation notice is noise.
@@ -152,11 +141,11 @@ def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = 
         # kernel, which has no ONNX form; the traced graph is the same computation in standard ops.
         with torch.enable_grad():
             torch.onnx.export(
-                net, example, str(tmp), dynamo=False, opset_version=opset,
+                net, example, buffer, dynamo=False, opset_version=opset,
                 input_names=list(inputs), output_names=[output],
                 dynamic_axes={inputs[0]: {0: "batch"}, inputs[1]: {0: "batch"}, output: {0: "batch"}},
             )
-    proto = onnx.load(str(tmp))
+    proto = onnx.load_model_from_string(buffer.getvalue())
     if inputs[1] not in {i.name for i in proto.graph.input}:
         # The exporter drops an input the graph never reads (net-notoken); restore it, unused.
         proto.graph.input.append(helper.make_tensor_value_info(inputs[1], TensorProto.FLOAT, ["batch", width]))
@@ -165,8 +154,10 @@ def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = 
             OUTPUT_NAME: "CoG bias (dx, dy) px, x = column, y = row"}
     if inputs == ROBUST_INPUT_NAMES:
         docs = {"windows": "prepared windows (B, 32, 32): (window - border median) / peak above it",
-                "condition": "(B, 8): S1, S2 cos, S2 sin, S3 cos 2, S3 sin 2, S4 (rad), log10 peak e-, "
-                             "log10 noise/peak" + ("" if net.config.condition else "; aberration unused"),
+                "condition": f"(B, {condition_width(net.config)}): S1, S2 cos, S2 sin, S3 cos 2, S3 sin 2, S4 "
+                             "(rad), log10 peak e-, log10 noise/peak"
+                             + (", start x, y offset from the window centre / 4 px" if net.config.start_input else "")
+                             + ("" if net.config.condition else "; aberration unused"),
                 ROBUST_OUTPUT_NAME: "(B, 4): offset (dx, dy) px from the robust start, log sigma_x, log sigma_y"}
     for value in list(proto.graph.input) + list(proto.graph.output):
         value.doc_string = docs[value.name]
@@ -179,8 +170,7 @@ def export_onnx(model: AberrationConditionedNet, path: str | Path, opset: int = 
                         ("prepared windows + condition -> offset and log sigma (px)" if inputs == ROBUST_INPUT_NAMES
                          else "windows + priors -> CoG bias (px)"))
     onnx.checker.check_model(proto, full_check=True)
-    onnx.save(proto, str(tmp))
-    os.replace(tmp, path)
+    atomic_write_bytes(path, proto.SerializeToString())
     return path
 
 
@@ -250,6 +240,8 @@ class OnnxPredictor:
         self.input_range = json.loads(self.metadata["input_range"]) if "input_range" in self.metadata else None
         optics = json.loads(self.metadata.get("optics", "{}"))
         self.pixels_per_lambda_f_over_d = float(optics.get("pixels_per_lambda_f_over_d", 1.5))
+        #: The graph takes the start features (``NetConfig.start_input``, from the ``net_config`` metadata).
+        self.start_input = bool(json.loads(self.metadata.get("net_config", "{}")).get("start_input", False))
 
     def forward_prepared(self, windows: np.ndarray, condition: np.ndarray) -> np.ndarray:
         """``(B, 4)`` float64 raw output of a robust graph on prepared inputs."""
@@ -261,7 +253,7 @@ class OnnxPredictor:
         if self.design != "robust":
             raise ValueError(f"path = {str(self.path)!r}: predict needs a robust export (use predict_bias)")
         return robust_positions(windows, priors, azimuth_rad, self.pixels_per_lambda_f_over_d, self.input_range,
-                                self.forward_prepared)
+                                self.forward_prepared, start_input=self.start_input)
 
     def predict_bias(self, windows: np.ndarray, priors: np.ndarray) -> np.ndarray:
         """Predicted CoG bias (dx, dy), float64 (B, 2) px, for windows (B, 32, 32) in photo-electrons
@@ -324,9 +316,10 @@ def robust_parity(model: AberrationConditionedNet, predictor: OnnxPredictor, win
     def torch_forward(w: np.ndarray, c: np.ndarray) -> np.ndarray:
         return net(torch.as_tensor(w), torch.as_tensor(c)).to(torch.float64).numpy()
 
-    ref_xy, ref_sigma, _ = robust_positions(windows, priors, phi, p, predictor.input_range, torch_forward)
+    ref_xy, ref_sigma, _ = robust_positions(windows, priors, phi, p, predictor.input_range, torch_forward,
+                                            start_input=net.config.start_input)
     xy, sigma, _ = predictor.predict(windows, priors, phi)
-    inputs = prepare(windows.astype(np.float64), priors, phi, p)
+    inputs = prepare(windows.astype(np.float64), priors, phi, p, net.config.start_input)
     scale = float(np.max(np.abs(ref_xy - inputs.start_xy + inputs.tilt_xy)))
     ok = np.isfinite(ref_sigma)
     diff = float(np.max(np.abs(xy - ref_xy)))
@@ -362,158 +355,3 @@ def spot_inputs(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
         raise ValueError(f"n = {n}: must be >= 1")
     samples = make_samples(DatasetConfig(n=max(n, 3), seed=seed), np.arange(n))
     return samples["windows"], samples["seidel"]
-
-
-def _time_calls(call, budget_s: float, min_calls: int, warmup: int) -> list[float]:
-    for _ in range(warmup):
-        call()
-    times, start = [], time.perf_counter()
-    while len(times) < min_calls or time.perf_counter() - start < budget_s:
-        t0 = time.perf_counter()
-        call()
-        times.append(time.perf_counter() - t0)
-    return times
-
-
-def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, batches: tuple[int, ...] = (1, 1024),
-                       threads: tuple[int, ...] = (1, 2), rng: np.random.Generator | None = None,
-                       budget_s: float = 3.0, min_calls: int = 3, warmup: int = 2) -> list[dict[str, Any]]:
-    """CPU throughput and latency of PyTorch eval mode and onnxruntime on the same network.
-
-    For each thread count and batch size, each backend's bare forward call (a ``torch.inference_mode``
-    call of the model on float32 tensors; ``InferenceSession.run`` on float32 arrays; no conversion or
-    float64 wrapping) is timed with ``time.perf_counter`` after ``warmup`` calls, repeated until
-    ``budget_s`` seconds and ``min_calls`` calls. The cost does not depend on the pixel values (the graph
-    has no data-dependent branch), so the inputs are :func:`random_inputs`.
-
-    Parameters
-    ----------
-    rng : numpy.random.Generator
-        Source of the inputs (required).
-
-    Returns
-    -------
-    list of dict
-        One record per (backend, threads, batch): ``calls``, ``median_s`` and ``min_s`` per call,
-        ``spots_per_s`` = batch / median, ``latency_ms`` = median per call in ms. torch's thread count is
-        restored afterwards.
-    """
-    if rng is None:
-        raise ValueError("rng: an explicit numpy.random.Generator is required")
-    for b in batches:
-        if b < 1:
-            raise ValueError(f"batches: {b} must be >= 1")
-    for t in threads:
-        if t < 1:
-            raise ValueError(f"threads: {t} must be >= 1")
-    net = copy.deepcopy(model).to("cpu").eval()
-    names, output, width = _io(net)
-    windows, priors = random_inputs(max(batches), rng)
-    if width != N_SEIDEL:  # the robust graph's condition: six aberration components and two level features
-        priors = np.concatenate([rng.uniform(-np.pi, np.pi, (max(batches), width - 2)),
-                                 rng.uniform(-2.0, 0.0, (max(batches), 2))], axis=1)
-    saved = torch.get_num_threads()
-    records = []
-    try:
-        for t in threads:
-            torch.set_num_threads(t)
-            session = _session(onnx_path, t)
-            for b in batches:
-                w32, s32 = windows[:b], priors[:b].astype(np.float32)
-                wt, st = torch.from_numpy(w32), torch.from_numpy(s32)
-
-                def torch_call():
-                    with torch.inference_mode():
-                        net(wt, st)
-
-                def onnx_call():
-                    session.run([output], {names[0]: w32, names[1]: s32})
-
-                for backend, call in (("pytorch", torch_call), ("onnxruntime", onnx_call)):
-                    times = _time_calls(call, budget_s, min_calls, warmup)
-                    median = statistics.median(times)
-                    records.append({"backend": backend, "threads": t, "batch": b, "calls": len(times),
-                                    "median_s": median, "min_s": min(times), "spots_per_s": b / median,
-                                    "latency_ms": 1e3 * median})
-    finally:
-        torch.set_num_threads(saved)
-    return records
-
-
-def _ms(value: float) -> str:
-    return f"{value:,.0f}" if value >= 100 else f"{value:.3g}"
-
-
-def throughput_markdown(report: dict[str, Any]) -> str:
-    """The Markdown page of a throughput report (the dict written by ``scripts/bench_onnx.py``)."""
-    m, paper = report["machine"], report["paper_edge_projection"]
-    lines = [
-        "# ONNX deployment: parity and CPU throughput", "",
-        f"Regenerate with `{report['command']}`. Model: {report['model']}; opset {report['opset']}; "
-        f"torch {report['versions']['torch']}, onnxruntime {report['versions']['onnxruntime']}, "
-        f"onnx {report['versions']['onnx']}.", "",
-        f"Machine: {m['cpu_model']}, {m['cores']} logical cores, **shared with other work**: load average "
-        f"{m['load_average_before']} (1, 5, 15 min) before and {m['load_average_after']} after. "
-        "Timings on a loaded machine are upper bounds of the idle ones.", "",
-        "## Parity (onnxruntime vs PyTorch eval mode, float32)", "",
-        "| inputs | windows | max abs difference (px) | max abs bias (px) | bound (px) |",
-        "| --- | --- | --- | --- | --- |",
-    ]
-    for name, p in report["parity"].items():
-        lines.append(f"| {name} | {p['n']} | {p['max_abs_diff_px']:.2e} | {p['max_abs_bias_px']:.3g} | "
-                     f"{p['tolerance_px']:.2e} |")
-    lines += ["", "## Throughput (bare forward call, CPU)", "",
-              "| backend | threads | batch | calls | latency per call (ms, median) | spots/s |",
-              "| --- | --- | --- | --- | --- | --- |"]
-    for r in report["throughput"]:
-        lines.append(f"| {r['backend']} | {r['threads']} | {r['batch']} | {r['calls']} | {_ms(r['latency_ms'])} | "
-                     f"{r['spots_per_s']:,.0f} |")
-    lo, hi = paper["single_spot_latency_ms"]
-    flo, fhi = paper["throughput_hz"]
-    lines += ["", "## Beside the paper's edge projection", "",
-              "| | single-spot latency (ms) | spots/s |", "| --- | --- | --- |",
-              f"| **paper, projected** ({paper['assumed_compute_tops']:g} TOPS edge processor, Section 5; not "
-              f"a measurement) | {lo:g} to {hi:g} | {flo:,.0f} to {fhi:,.0f} |"]
-    for r in report["throughput"]:
-        if r["batch"] == 1 or r["batch"] == max(x["batch"] for x in report["throughput"]):
-            label = "single spot" if r["batch"] == 1 else f"batch {r['batch']}"
-            lines.append(f"| ours, measured: {r['backend']}, {r['threads']} thread(s), {label} | "
-                         f"{_ms(r['latency_ms'] if r['batch'] == 1 else r['latency_ms'] / r['batch'])}"
-                         f"{'' if r['batch'] == 1 else ' (per spot)'} | {r['spots_per_s']:,.0f} |")
-    lines += ["", paper["note"] + ".", ""]
-    return "\n".join(lines)
-
-
-def benchmark_report(model: AberrationConditionedNet, model_label: str, onnx_path: str | Path, command: str,
-                     rng: np.random.Generator, batches: tuple[int, ...] = (1, 1024), threads: tuple[int, ...] = (1, 2),
-                     budget_s: float = 3.0, n_parity: int = 256, n_spots: int = 64,
-                     metadata: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Export ``model`` to ``onnx_path``, check parity on :func:`random_inputs` and :func:`spot_inputs`,
-    measure throughput (:func:`measure_throughput`) and return the report that
-    :func:`throughput_markdown` renders, with the machine (load average before and after) and versions."""
-    import onnx
-    import onnxruntime
-
-    from estimator.evaluate.timing import machine_info
-
-    machine = machine_info()
-    load_before = machine.pop("load_average")
-    export_onnx(model, onnx_path, metadata=metadata)
-    predictor = OnnxPredictor(onnx_path)
-    check = robust_parity if model.config.design == "robust" else parity
-    report_parity = {
-        "random windows": check(model, predictor, *random_inputs(n_parity, rng)),
-        "data-set spot windows": check(model, predictor, *spot_inputs(n_spots, seed=int(rng.integers(2**31)))),
-    }
-    records = measure_throughput(model, onnx_path, batches=batches, threads=threads, rng=rng, budget_s=budget_s)
-    machine["load_average_before"] = load_before
-    machine["load_average_after"] = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
-    return {
-        "command": command, "model": model_label, "opset": ONNX_OPSET,
-        "versions": {"torch": torch.__version__, "onnxruntime": onnxruntime.__version__, "onnx": onnx.__version__},
-        "machine": machine, "parity": report_parity,
-        "parity_bound": f"{PARITY_ATOL_PX:g} px + {PARITY_RTOL:g} x max|bias|",
-        "throughput": records, "timing": {"budget_s_per_case": budget_s, "clock": "time.perf_counter",
-                                          "statistic": "median seconds per call"},
-        "paper_edge_projection": PAPER_EDGE_PROJECTION,
-    }

@@ -132,11 +132,12 @@ class NetPredictor:
             raise ValueError(f"checkpoint {str(self.checkpoint)!r}: predict needs a robust network; this one is "
                              f"{self.design!r} (use predict_bias)")
         return robust_positions(windows, priors, azimuth_rad, self.pixels_per_lambda_f_over_d, self.input_range,
-                                self.forward_prepared)
+                                self.forward_prepared, start_input=self.model.config.start_input)
 
 
 def robust_positions(windows: Any, priors: Any, azimuth_rad: Any, pixels_per_lambda_f_over_d: float,
-                     input_range: dict | None, forward: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                     input_range: dict | None, forward: Any,
+                     start_input: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Positions of a robust network (module ``estimator.net.inputs``), for PyTorch and onnxruntime alike.
 
     Parameters
@@ -153,6 +154,8 @@ def robust_positions(windows: Any, priors: Any, azimuth_rad: Any, pixels_per_lam
         The training range of the condition (``OUT_OF_RANGE``).
     forward : callable
         ``forward(windows, condition) -> (B, 4)`` float64: the network on prepared inputs.
+    start_input : bool
+        The network takes the start features (``NetConfig.start_input``).
 
     Returns
     -------
@@ -165,7 +168,7 @@ def robust_positions(windows: Any, priors: Any, azimuth_rad: Any, pixels_per_lam
 
     windows, priors = check_inputs(windows, priors)
     phi = validate_azimuth(azimuth_rad, windows.shape[0])
-    inputs = prepare(windows.astype(np.float64), priors, phi, pixels_per_lambda_f_over_d)
+    inputs = prepare(windows.astype(np.float64), priors, phi, pixels_per_lambda_f_over_d, start_input)
     raw = np.asarray(forward(inputs.windows, inputs.condition), dtype=np.float64)
     xy = inputs.start_xy + raw[:, :2] - inputs.tilt_xy
     sigma = np.exp(np.clip(raw[:, 2:], np.log(1e-5), np.log(1e2)))

@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import os
 import platform
 import time
 from dataclasses import asdict, dataclass, field, replace
@@ -47,6 +48,7 @@ from estimator.net.data import (
 )
 from estimator.net.model import N_ABERRATION, AberrationConditionedNet, NetConfig, Normalisation
 from estimator.net.size import count_parameters
+from simulator.io.atomic import save_figure
 
 LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "train_log.jsonl", "curves.png"
 
@@ -250,10 +252,12 @@ def initial_state(config: TrainConfig) -> tuple[dict[str, Any], TrainConfig]:
         raise ValueError(f"TrainConfig.init_checkpoint: {error}") from error
     net = NetConfig.from_dict(state["net_config"])
     rates = {k: getattr(config.net, k) for k in DROPOUT_FIELDS}
-    if replace(net, **rates) != config.net:
+    # A robust network may gain the start input on top of the checkpoint's (see widened_state).
+    widen = {"start_input": config.net.start_input} if net.design == "robust" and not net.start_input else {}
+    if replace(net, **rates, **widen) != config.net:
         raise ValueError(f"TrainConfig.net = {config.net!r}: the init checkpoint {str(path)!r} holds {net!r} "
                          "(pass --no-condition exactly when it was trained without the condition token; "
-                         "dropout rates may differ)")
+                         "dropout rates may differ, and --start-input may be added to a robust network)")
     return state, replace(config, init_sha256=digest)
 
 
@@ -292,13 +296,23 @@ def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = Tru
     for ax in (ax_loss, ax_rmse):
         ax.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
 
 
 def _log(path: Path, record: dict[str, Any]) -> None:
-    with path.open("a") as f:
+    """Append ``record`` as one JSON line to the log at ``path`` and ``fsync`` it.
+
+    Appended in place rather than written through :mod:`simulator.io.atomic`, on purpose: the log is
+    append-only (records are added, never changed), so an append cannot damage what is already there, and
+    rewriting the whole log through a temporary file after every epoch would cost a copy of everything before
+    it.  Each record goes in one ``write`` and is on disk before training goes on; a crash can at worst leave
+    the last line incomplete, never lose or alter an earlier record.
+    """
+    with path.open("a", encoding="utf-8") as f:
         f.write(json.dumps(record) + "\n")
+        f.flush()
+        os.fsync(f.fileno())
 
 
 def train(config: TrainConfig, resume: bool = False, overwrite: bool = False) -> TrainResult:
@@ -347,6 +361,28 @@ def train(config: TrainConfig, resume: bool = False, overwrite: bool = False) ->
         torch.set_num_threads(previous_threads)
 
 
+def widened_state(state: dict[str, torch.Tensor], model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """``state`` (an ``--init`` checkpoint's weights) for ``model``, whose level projection may take more
+    inputs than the checkpoint's (``NetConfig.start_input`` added to a network without it): the new input
+    columns start at 0, so the widened network computes what the checkpoint did until training moves them.
+    Any other difference of shape raises, naming the tensor."""
+    target = model.state_dict()
+    out = dict(state)
+    key = "level_projection.weight"
+    if key in out and key in target and out[key].shape != target[key].shape:
+        old, new = out[key], target[key]
+        if old.shape[0] != new.shape[0] or old.shape[1] > new.shape[1]:
+            raise ValueError(f"--init: {key} has shape {tuple(old.shape)}, the network needs {tuple(new.shape)}")
+        widened = torch.zeros_like(new)
+        widened[:, :old.shape[1]] = old
+        out[key] = widened
+    for name, value in out.items():
+        if name in target and value.shape != target[name].shape:
+            raise ValueError(f"--init: {name} has shape {tuple(value.shape)}, the network needs "
+                             f"{tuple(target[name].shape)}")
+    return out
+
+
 def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir: Path,
          init: dict | None = None) -> TrainResult:
     from tqdm.auto import tqdm
@@ -360,15 +396,17 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         )
     robust = config.net.design == "robust"
     loader = load_robust_split if robust else load_split
-    train_set = loader(config.data_dir, "train", config.limit)
-    val_set = loader(config.data_dir, "val", config.limit)
+    start_kw = {"start_input": config.net.start_input} if robust else {}
+    train_set = loader(config.data_dir, "train", config.limit, **start_kw)
+    val_set = loader(config.data_dir, "val", config.limit, **start_kw)
     stored = state if state is not None else init
     fit = fit_robust_normalisation if robust else fit_normalisation
     normalisation = Normalisation(**stored["normalisation"]) if stored is not None else fit(train_set)
     extra_state: dict[str, Any] = {}
     if robust:
         extra_state = {
-            "input_range": stored["input_range"] if stored is not None else input_range(train_set),
+            "input_range": stored["input_range"] if stored is not None and len(
+                stored["input_range"]["condition_min"]) == train_set.seidel.shape[1] else input_range(train_set),
             "optics": {"pixels_per_lambda_f_over_d":
                        float(dataset_config(config.data_dir).get("pixels_per_lambda_f_over_d", 1.5))},
         }
@@ -377,7 +415,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
     torch.manual_seed(config.seed)
     model = AberrationConditionedNet(config.net, normalisation).to(device)
     if init is not None:
-        model.load_state_dict(init["model"])
+        model.load_state_dict(widened_state(init["model"], model))
     optimizer = torch.optim.AdamW(
         model.parameters(), lr=config.lr, betas=config.betas, weight_decay=config.weight_decay
     )

@@ -29,6 +29,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "and read_noise_e holds sqrt(read^2 + GAIN^2/12)")
     p.add_argument("--random-azimuth", action="store_true",
                    help="field azimuth of each sample uniform in [0, 2 pi) (shards gain azimuth_rad)")
+    p.add_argument("--azimuth", type=float, default=None, metavar="RAD",
+                   help="one field azimuth (rad) for every sample, e.g. 0.7854 for pi/4 (shards gain azimuth_rad; "
+                        "not with --random-azimuth)")
     p.add_argument("--shard-size", type=int, default=5_000, help="samples per shard file")
     p.add_argument("--pupil-samples", type=int, default=None, help="numerics: pupil samples N")
     p.add_argument("--subpixel", type=int, default=None, help="numerics: sub-pixel nodes q")
@@ -62,6 +65,7 @@ def config_from_args(args: argparse.Namespace):
         extra["adc"] = (gain, int(bits), offset)
     return DatasetConfig(
         random_azimuth=bool(args.random_azimuth),
+        azimuth_rad=args.azimuth,
         n=args.n, seed=args.seed, seidel_range_rad=args.seidel_range, snr_db_range=tuple(args.snr_db),
         translation_px=args.translation, window=args.window,
         pixels_per_lambda_f_over_d=args.pixels_per_lambda_f_over_d, w0_over_r=args.w0_over_r,

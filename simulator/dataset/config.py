@@ -4,10 +4,12 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
-from ..detector.snr import DEFAULT_BACKGROUND_E, DEFAULT_READ_NOISE_E
 from ..optics import Numerics
+from ..optics.forward import ForwardModel, check_noise, detector_of, effective_read_noise
 
-__all__ = ["DatasetConfig", "SPLITS"]
+__all__ = ["DatasetConfig", "SPLITS", "detector_of", "effective_read_noise"]
+
+_DATASET = ForwardModel()  # the one place holding the data set's optics and noise defaults
 
 SPLITS = ("train", "val", "test")
 
@@ -39,6 +41,9 @@ class DatasetConfig:
         Spot sampling (see ``docs/dataset.md`` for why the paper's physical numbers are not used).
     background_e, read_noise_e : float
         Background e- per pixel and read noise e- rms (``docs/noise.md``).
+
+    The optics, numerics and noise defaults are those of :class:`simulator.optics.ForwardModel`, and
+    :attr:`forward_model` is the forward model of the set's windows.
     shard_size : int
         Samples per shard file.
     numerics : Numerics
@@ -57,6 +62,10 @@ class DatasetConfig:
     random_azimuth : bool
         Draw each sample's field azimuth uniform in ``[0, 2 pi)`` and render the aberrations rotated by it
         (the shards then hold ``azimuth_rad``); ``False`` (the paper's set) renders every spot at azimuth 0.
+    azimuth_rad : float or None
+        One field azimuth (rad, finite) for every sample, without a random draw (the shards then hold
+        ``azimuth_rad``, the priors stay in the field frame); for measuring an estimator at a given field
+        point. Not with ``random_azimuth``. ``None`` (default): azimuth 0 or the random draw.
 
     The last four default to the paper's set; at their defaults they draw nothing and are absent from
     :meth:`to_dict`, so the paper's set keeps the same random streams and the same manifest bytes.
@@ -68,18 +77,19 @@ class DatasetConfig:
     seidel_range_rad: float = 4 * math.pi
     snr_db_range: tuple[float, float] = (5.0, 30.0)
     translation_px: float = 5.0
-    window: int = 32
-    pixels_per_lambda_f_over_d: float = 1.5
-    w0_over_r: float = 0.4
-    stop: bool = False
-    background_e: float = DEFAULT_BACKGROUND_E
-    read_noise_e: float = DEFAULT_READ_NOISE_E
+    window: int = _DATASET.window
+    pixels_per_lambda_f_over_d: float = _DATASET.pixels_per_lambda_f_over_d
+    w0_over_r: float = _DATASET.w0_over_r
+    stop: bool = _DATASET.stop
+    background_e: float = _DATASET.background_e
+    read_noise_e: float = _DATASET.read_noise_e
     shard_size: int = 5_000
     numerics: Numerics = field(default_factory=Numerics)
     background_e_range: tuple[float, float] | None = None
     read_noise_e_range: tuple[float, float] | None = None
     adc: tuple[float, int, float] | None = None
     random_azimuth: bool = False
+    azimuth_rad: float | None = None
 
     def __post_init__(self) -> None:
         if isinstance(self.n, bool) or not isinstance(self.n, int) or not 3 <= self.n <= 10_000_000:
@@ -97,34 +107,23 @@ class DatasetConfig:
             raise ValueError(f"window must be an integer in [4, 512], got {self.window!r}")
         if not (isinstance(self.translation_px, (int, float)) and 0 <= self.translation_px < self.window / 2):
             raise ValueError(f"translation_px must be in [0, window/2 = {self.window / 2}), got {self.translation_px!r}")
-        if not (isinstance(self.background_e, (int, float)) and 0 <= self.background_e < 1e9):
-            raise ValueError(f"background_e must be in [0, 1e9) e- per pixel, got {self.background_e!r}")
-        if not (isinstance(self.read_noise_e, (int, float)) and 0 <= self.read_noise_e < 1e6):
-            raise ValueError(f"read_noise_e must be in [0, 1e6) e- rms, got {self.read_noise_e!r}")
+        adc, background_e_range, read_noise_e_range = check_noise(
+            self.background_e, self.read_noise_e, self.adc, self.background_e_range, self.read_noise_e_range)
         if isinstance(self.shard_size, bool) or not isinstance(self.shard_size, int) or self.shard_size < 1:
             raise ValueError(f"shard_size must be a positive integer, got {self.shard_size!r}")
-        for name, top in (("background_e_range", 1e6), ("read_noise_e_range", 1e4)):
-            value = getattr(self, name)
-            if value is None:
-                continue
-            pair = tuple(float(v) for v in value)
-            if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or not 0 <= pair[0] <= pair[1] <= top:
-                raise ValueError(f"{name} must be two numbers 0 <= lo <= hi <= {top:g}, got {value!r}")
-            object.__setattr__(self, name, pair)
-        if self.adc is not None:
-            try:
-                gain, bits, offset = self.adc
-            except (TypeError, ValueError):
-                raise ValueError(f"adc must be (gain_e_per_adu, bits, offset_adu), got {self.adc!r}") from None
-            if not (isinstance(gain, (int, float)) and math.isfinite(gain) and 0 < gain <= 1e4):
-                raise ValueError(f"adc gain_e_per_adu must be in (0, 1e4] e- per ADU, got {gain!r}")
-            if isinstance(bits, bool) or int(bits) != bits or not 1 <= int(bits) <= 24:
-                raise ValueError(f"adc bits must be an integer in [1, 24], got {bits!r}")
-            if not (isinstance(offset, (int, float)) and math.isfinite(offset) and 0 <= offset < 2 ** int(bits)):
-                raise ValueError(f"adc offset_adu must be in [0, 2**bits = {2 ** int(bits)}), got {offset!r}")
-            object.__setattr__(self, "adc", (float(gain), int(bits), float(offset)))
+        object.__setattr__(self, "background_e_range", background_e_range)
+        object.__setattr__(self, "read_noise_e_range", read_noise_e_range)
+        object.__setattr__(self, "adc", adc)
         if not isinstance(self.random_azimuth, bool):
             raise ValueError(f"random_azimuth must be true or false, got {self.random_azimuth!r}")
+        if self.azimuth_rad is not None:
+            if isinstance(self.azimuth_rad, bool) or not isinstance(self.azimuth_rad, (int, float)) \
+                    or not math.isfinite(self.azimuth_rad):
+                raise ValueError(f"azimuth_rad must be a finite number of radians or None, got {self.azimuth_rad!r}")
+            if self.random_azimuth:
+                raise ValueError("azimuth_rad and random_azimuth exclude each other: give one fixed azimuth or "
+                                 "random azimuths")
+            object.__setattr__(self, "azimuth_rad", float(self.azimuth_rad))
 
     def split_sizes(self) -> dict[str, int]:
         """Samples per split; rounding leftovers go to train."""
@@ -139,6 +138,14 @@ class DatasetConfig:
             return None
         return effective_read_noise(self.read_noise_e, self.adc)
 
+    @property
+    def forward_model(self) -> ForwardModel:
+        """The :class:`simulator.optics.ForwardModel` of the set's windows: its optics, numerics and noise."""
+        return ForwardModel(pixels_per_lambda_f_over_d=self.pixels_per_lambda_f_over_d, w0_over_r=self.w0_over_r,
+                            window=self.window, stop=self.stop, numerics=self.numerics,
+                            background_e=self.background_e, read_noise_e=self.read_noise_e, adc=self.adc,
+                            background_e_range=self.background_e_range, read_noise_e_range=self.read_noise_e_range)
+
     def to_dict(self) -> dict:
         d = asdict(self)
         d["split_fractions"] = list(self.split_fractions)
@@ -150,6 +157,8 @@ class DatasetConfig:
                 d[name] = list(d[name])
         if not d["random_azimuth"]:
             del d["random_azimuth"]
+        if d["azimuth_rad"] is None:
+            del d["azimuth_rad"]
         return d
 
     @classmethod
@@ -161,29 +170,3 @@ class DatasetConfig:
             if v.get(name) is not None:
                 v[name] = tuple(v[name])
         return cls(**v)
-
-
-def detector_of(read_noise_e: float, adc: tuple[float, int, float] | None):
-    """The detector pipeline of one sample: shot and read noise, then (with ``adc``) gain and ADC."""
-    from ..detector.stages import Adc, DetectorNoise, Gain, ReadNoise, ShotNoise
-
-    if adc is None:
-        return DetectorNoise(shot=ShotNoise(), read=ReadNoise(read_noise_e))
-    return DetectorNoise(shot=ShotNoise(), read=ReadNoise(read_noise_e), gain=Gain(adc[0], adc[2]), adc=Adc(adc[1]))
-
-
-def effective_read_noise(read_noise_e, adc: tuple[float, int, float] | None):
-    """Gaussian noise per pixel in e- rms: the read noise, plus the ADC's quantisation with ``adc``.
-
-    Taken from the detector model's moments at zero signal (variance in ADU^2 times gain^2), which gives
-    ``sqrt(sigma_r^2 + g^2 / 12)``. A scalar gives a float, an array an array.
-    """
-    import numpy as np
-
-    r = np.asarray(read_noise_e, dtype=np.float64)
-    if adc is None:
-        out = r.copy()
-    else:
-        out = np.array([math.sqrt(float(detector_of(float(v), adc).variance(np.zeros(1))[0]) * adc[0] ** 2)
-                        for v in r.ravel()]).reshape(r.shape)
-    return float(out) if out.ndim == 0 else out

@@ -67,6 +67,8 @@ def draw_parameters(config: DatasetConfig, indices: np.ndarray) -> tuple[list, d
     }
     if config.random_azimuth:
         params["azimuth_rad"] = np.array(azimuth, dtype=np.float64)
+    elif config.azimuth_rad is not None:
+        params["azimuth_rad"] = np.full(n, config.azimuth_rad, dtype=np.float64)
     return rngs, params
 
 
@@ -139,8 +141,8 @@ def _rms_radius(intensity: np.ndarray) -> np.ndarray:
 
 
 def spot_model(config: DatasetConfig) -> SpotModel:
-    return SpotModel(config.pixels_per_lambda_f_over_d, config.w0_over_r, window=config.window,
-                     stop=config.stop, numerics=config.numerics)
+    """The spot model of the set's windows (:meth:`simulator.optics.ForwardModel.spot_model`)."""
+    return config.forward_model.spot_model()
 
 
 def generate(config: DatasetConfig, out_dir: str | Path, progress: bool = True, overwrite: bool = False) -> dict:

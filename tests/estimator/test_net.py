@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from stat_checks import check_mean, check_sd
 
 from estimator.net.checkpoint import load_checkpoint, model_from_checkpoint
 from estimator.net.data import fit_normalisation, load_split, manifest_hash
@@ -122,12 +123,13 @@ def test_notoken_variant_ignores_priors_and_conditioned_one_uses_them():
 
 
 def test_condition_noise_has_relative_std_gamma():
-    """S (1 + gamma eps): the relative perturbation has mean 0 and std gamma (n = 2e5: 3 sigma < 1 %)."""
+    """S (1 + gamma eps): the relative perturbation is normal with mean 0 and sd gamma (n = 2e5; each check
+    at a false-failure probability of 1e-4: the sd to about +-0.6 %)."""
     seidel = torch.full((40000, 5), 2.0, dtype=torch.float64)
     noisy = perturb_condition(seidel, 0.05, torch.Generator().manual_seed(3))
     rel = noisy / seidel - 1
-    assert abs(float(rel.mean())) < 3 * 0.05 / math.sqrt(rel.numel())
-    assert abs(float(rel.std()) / 0.05 - 1) < 0.01
+    check_mean(rel.numpy().reshape(-1), 0.0, sd=0.05, p_false=1e-4)
+    check_sd(rel.numpy().reshape(-1), 0.05, mean=0.0, p_false=1e-4)
 
 
 def test_lr_factor_warms_up_then_anneals_to_final_ratio():

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from stat_checks import check_sd
 
 import estimator
 from estimator.base import Flag
@@ -83,7 +84,8 @@ def test_condition_noise_spares_the_level_features():
     c = torch.ones(1000, N_CONDITION_ROBUST)
     out = perturb_condition(c, 0.1, gen, columns=6)
     assert torch.all(out[:, 6:] == 1.0)
-    assert abs(float(out[:, :6].std()) - 0.1) < 0.01
+    # 1 (1 + 0.1 eps): the first six columns are normal with mean 1 and sd 0.1 (6000 draws; 1e-4)
+    check_sd(out[:, :6].numpy().reshape(-1), 0.1, mean=1.0, p_false=1e-4)
 
 
 def test_out_of_range_flags_components_beyond_the_training_range():

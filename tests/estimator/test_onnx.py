@@ -1,31 +1,29 @@
 """ONNX export of the network: parity with PyTorch, dynamic batch, embedded preprocessing, the net-notoken
-signature, the command line and the throughput record."""
+signature and the command line (throughput: ``tests/benchmarks/test_onnx_throughput.py``)."""
 from __future__ import annotations
 
 import json
 
 import numpy as np
+import onnx  # noqa: F401  (a declared test dependency: its absence is an error, not a skip)
+import onnxruntime  # noqa: F401
 import pytest
 import torch
 
-pytest.importorskip("onnx")
-pytest.importorskip("onnxruntime")
-
-from estimator.net.checkpoint import CHECKPOINT_FORMAT, save_checkpoint  # noqa: E402
-from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation  # noqa: E402
-from estimator.net.onnx_export import (  # noqa: E402
+from estimator.net.checkpoint import CHECKPOINT_FORMAT, save_checkpoint
+from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation
+from estimator.net.onnx_export import (
     ONNX_OPSET,
     OnnxPredictor,
     export_onnx,
-    measure_throughput,
     parity,
     parity_tolerance_px,
     random_inputs,
     spot_inputs,
     torch_bias,
 )
-from estimator.net.predict import NetPredictor  # noqa: E402
-from simulator.cli import main  # noqa: E402
+from estimator.net.predict import NetPredictor
+from simulator.cli import main
 
 torch.set_num_threads(1)
 
@@ -131,22 +129,4 @@ def test_bad_arguments_raise_value_errors(conditioned, tmp_path):
         predictor.predict_bias(np.zeros((2, 32, 32)), np.zeros((2, 4)))
     with pytest.raises(ValueError, match="path"):
         OnnxPredictor(tmp_path / "missing.onnx")
-    with pytest.raises(ValueError, match="rng"):
-        measure_throughput(model, predictor.path)
 
-
-def test_throughput_records_are_consistent_and_restore_torch_threads(tmp_path):
-    """Each record's rate is batch / median call time, every case ran at least the minimum number of
-    calls, and torch's thread count is what it was before."""
-    model = _model(TINY)
-    path = export_onnx(model, tmp_path / "tiny.onnx")
-    before = torch.get_num_threads()
-    records = measure_throughput(model, path, batches=(1, 8), threads=(1, 2), rng=np.random.default_rng(0),
-                                 budget_s=0.05, min_calls=3, warmup=1)
-    assert torch.get_num_threads() == before
-    assert {(r["backend"], r["threads"], r["batch"]) for r in records} == {
-        (b, t, n) for b in ("pytorch", "onnxruntime") for t in (1, 2) for n in (1, 8)}
-    for r in records:
-        assert r["calls"] >= 3 and r["min_s"] <= r["median_s"]
-        assert r["spots_per_s"] == pytest.approx(r["batch"] / r["median_s"], rel=1e-12)
-        assert r["latency_ms"] == pytest.approx(1e3 * r["median_s"], rel=1e-12)
