@@ -30,6 +30,7 @@ import numpy as np
 
 from benchmarks.harness import Timer, machine_record
 from benchmarks.harness import write_report as _write_report
+from simulator import validate
 from simulator.detector import Adc, DetectorNoise, FullWell, Gain, ReadNoise, ShotNoise
 from simulator.io.exr import compression_name, read_frame, write_frame
 
@@ -85,14 +86,10 @@ class FrameRecipe:
     adc_bits: int = 12
 
     def __post_init__(self) -> None:
-        if int(self.size_px) != self.size_px or self.size_px < 16:
-            raise ValueError(f"size_px: {self.size_px!r} must be an integer >= 16")
+        validate.integer("size_px", self.size_px, 16)
         for name in ("background_e", "read_noise_e", "spot_signal_e"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"{name}: {value!r} must be finite and >= 0")
-        if not (np.isfinite(self.spot_sigma_px) and 0 < self.spot_sigma_px < self.size_px / 8):
-            raise ValueError(f"spot_sigma_px: {self.spot_sigma_px!r} must be in (0, size_px / 8)")
+            validate.number(name, getattr(self, name), 0.0)
+        validate.number("spot_sigma_px", self.spot_sigma_px, 0.0, self.size_px / 8, low_open=True, high_open=True)
 
 
 def _spot_positions(recipe: FrameRecipe) -> list[tuple[float, float]]:
@@ -172,8 +169,7 @@ def time_frame_io(image: np.ndarray, truth: dict[str, Any], path: str | os.PathL
     RuntimeError
         If a read does not give back the written pixels bit for bit.
     """
-    if int(repeats) != repeats or repeats < 1:
-        raise ValueError(f"repeats: {repeats!r} must be an integer >= 1")
+    repeats = validate.integer("repeats", repeats, 1)
     write_ms, read_ms = [], []
     for _ in range(repeats):
         with Timer() as write:

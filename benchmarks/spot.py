@@ -40,6 +40,7 @@ import numpy as np
 from benchmarks.harness import Timer, load_average, machine_record, time_calls
 from benchmarks.spot_report import row_line as _row_line
 from benchmarks.spot_report import write_outputs
+from simulator import validate
 from simulator.optics.numerics import Numerics
 from simulator.optics.pupil import alias_energy_fraction, make_pupil_grid, seidel_coefficients
 from simulator.optics.spot import SamplingError, SpotModel
@@ -119,14 +120,12 @@ class BenchmarkConfig:
     def __post_init__(self) -> None:
         for name in ("n_random", "timing_batch", "reference_timing_batch", "naive_timing_batch",
                      "stop_timing_batch", "stop_subpixel", "repeats", "single_repeats", "matmul_square"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
-        if self.geometry.stop or not self.stop_geometry.stop:
-            raise ValueError("geometry must have stop=False and stop_geometry stop=True, got "
-                             f"{self.geometry.stop} and {self.stop_geometry.stop}")
-        if not self.target_centroid_px > 0:
-            raise ValueError(f"target_centroid_px must be > 0, got {self.target_centroid_px!r}")
+            validate.integer(name, getattr(self, name), 1)
+        if self.geometry.stop:
+            raise validate.fail("geometry.stop", "False (stop_geometry holds the stop)", self.geometry.stop)
+        if not self.stop_geometry.stop:
+            raise validate.fail("stop_geometry.stop", "True (geometry holds the open aperture)", self.stop_geometry.stop)
+        validate.number("target_centroid_px", self.target_centroid_px, 0.0, low_open=True)
 
 
 def quick_config(**overrides) -> BenchmarkConfig:

@@ -14,6 +14,7 @@ from typing import ClassVar
 import numpy as np
 
 from estimator.base import Estimate, Estimator, Flag, register, window_centre
+from simulator import validate
 
 __all__ = [
     "AdaptiveThresholdCoG",
@@ -96,8 +97,7 @@ def border_statistics(windows: np.ndarray, border: int = 2) -> tuple[np.ndarray,
         ``(B,)`` ``1.4826 * MAD`` of the border pixels (the standard deviation for Gaussian noise).
     """
     b, h, w = windows.shape
-    if border < 1:
-        raise ValueError(f"border: {border} must be an integer >= 1")
+    validate.integer("border", border, 1)
     if 2 * border >= min(h, w):
         side = 2 * border + 1
         raise ValueError(f"windows: {h} x {w} px is too small for this estimator, which measures the background on a "
@@ -108,11 +108,6 @@ def border_statistics(windows: np.ndarray, border: int = 2) -> tuple[np.ndarray,
     background = np.median(edge, axis=1)
     sigma = MAD_TO_SIGMA * np.median(np.abs(edge - background[:, None]), axis=1)
     return background, sigma
-
-
-def _check_positive(name: str, value: float) -> None:
-    if not (np.isfinite(value) and value > 0):
-        raise ValueError(f"{name}: {value!r} must be finite and > 0")
 
 
 @register("cog")
@@ -156,10 +151,9 @@ class ThresholdedCoG(Estimator):
     threshold: float | None = None
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.fraction) and 0.0 <= self.fraction < 1.0):
-            raise ValueError(f"fraction: {self.fraction!r} must satisfy 0 <= fraction < 1")
-        if self.threshold is not None and not np.isfinite(self.threshold):
-            raise ValueError(f"threshold: {self.threshold!r} must be finite or None")
+        validate.number("fraction", self.fraction, 0.0, 1.0, high_open=True)
+        if self.threshold is not None:
+            validate.number("threshold", self.threshold)
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
         if self.threshold is None:
@@ -193,10 +187,8 @@ class AdaptiveThresholdCoG(Estimator):
     border: int = 2
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.k_sigma) and self.k_sigma >= 0):
-            raise ValueError(f"k_sigma: {self.k_sigma!r} must be finite and >= 0")
-        if int(self.border) != self.border or self.border < 1:
-            raise ValueError(f"border: {self.border!r} must be an integer >= 1")
+        validate.number("k_sigma", self.k_sigma, 0.0)
+        validate.integer("border", self.border, 1)
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
         bkg, sigma = border_statistics(windows, self.border)
@@ -229,9 +221,8 @@ class IntensityWeightedCoG(Estimator):
     border: int = 2
 
     def __post_init__(self) -> None:
-        _check_positive("power", self.power)
-        if int(self.border) != self.border or self.border < 1:
-            raise ValueError(f"border: {self.border!r} must be an integer >= 1")
+        validate.number("power", self.power, 0.0, low_open=True)
+        validate.integer("border", self.border, 1)
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
         bkg, _ = border_statistics(windows, self.border)

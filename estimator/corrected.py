@@ -84,6 +84,7 @@ from estimator.base import (
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
 from estimator.gfit import GaussianFit, gaussian_profile
 from estimator.windowed import WindowedCentroid
+from simulator import validate
 from simulator.optics.forward import ForwardModel
 
 _DATASET = ForwardModel()  # the synthetic data set's optics: the defaults below
@@ -284,34 +285,20 @@ class ModelCorrected(Estimator):
     correct_flags: int = 0
 
     def __post_init__(self) -> None:
-        if self.base not in BASES:
-            raise ValueError(f"base: {self.base!r} must be one of {sorted(BASES)} (use a registered -mc estimator)")
+        validate.choice("base", self.base, sorted(BASES))
         for name, lo, hi in (("passes", 0, 10), ("table_phases", 2, 64), ("table_min_spots", 1, 1 << 40)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or not lo <= value <= hi:
-                raise ValueError(f"{name}: {value!r} must be an integer in [{lo}, {hi}]")
+            validate.integer(name, getattr(self, name), lo, hi)
         for name in ("gain_e_per_adu", "prior_quantum_rad", "alias_tolerance"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                    math.isfinite(value) and value > 0):
-                raise ValueError(f"{name}: {value!r} must be a finite number > 0")
-        if self.max_correction_px is not None and not (
-                isinstance(self.max_correction_px, (int, float)) and math.isfinite(self.max_correction_px)
-                and self.max_correction_px > 0):
-            raise ValueError(f"max_correction_px: {self.max_correction_px!r} must be a finite number > 0 or None")
-        if isinstance(self.correct_flags, bool) or not isinstance(self.correct_flags, (int, np.integer)) or \
-                not 0 <= int(self.correct_flags) <= 255 or int(self.correct_flags) & int(Flag.NO_SIGNAL | Flag.INVALID):
-            raise ValueError(f"correct_flags: {self.correct_flags!r} must be an integer of Flag bits in [0, 255] "
-                             "without NO_SIGNAL or INVALID (e.g. 4, NOT_CONVERGED)")
-        if self.update not in UPDATE_RULES:
-            raise ValueError(f"update: {self.update!r} must be one of {UPDATE_RULES}")
-        if self.tabulate not in TABULATE_MODES:
-            raise ValueError(f"tabulate: {self.tabulate!r} must be one of {TABULATE_MODES}")
-        if isinstance(self.window, bool) or not isinstance(self.window, (int, np.integer)) or not (
-                4 <= self.window <= 512):
-            raise ValueError(f"window: {self.window!r} must be an integer in [4, 512] pixels")
-        if not isinstance(self.base_options, Mapping):
-            raise ValueError(f"base_options: {self.base_options!r} must be a mapping of {self.base} options")
+            validate.number(name, getattr(self, name), 0.0, low_open=True)
+        if self.max_correction_px is not None:
+            validate.number("max_correction_px", self.max_correction_px, 0.0, low_open=True)
+        if validate.integer("correct_flags", self.correct_flags, 0, 255) & int(Flag.NO_SIGNAL | Flag.INVALID):
+            raise validate.fail("correct_flags", "Flag bits without NO_SIGNAL or INVALID (e.g. 4, NOT_CONVERGED)",
+                                self.correct_flags)
+        validate.choice("update", self.update, UPDATE_RULES)
+        validate.choice("tabulate", self.tabulate, TABULATE_MODES)
+        validate.integer("window", self.window, 4, 512)
+        validate.instance("base_options", self.base_options, Mapping)
         try:
             base = BASES[self.base](**dict(self.base_options))
         except TypeError as err:

@@ -21,6 +21,7 @@ from scipy.special import ndtr
 from estimator.base import Estimate, Estimator, Flag, register, validate_inputs
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
 from estimator.lm import CONVERGED, MAX_ITER, LMSettings, levenberg_marquardt
+from simulator import validate
 
 __all__ = ["GaussianFit", "gaussian_profile"]
 
@@ -121,16 +122,11 @@ class GaussianFit(Estimator):
     chunk: int = 2048
 
     def __post_init__(self) -> None:
-        if self.shape not in _MAPS:
-            raise ValueError(f"shape: {self.shape!r} must be one of {sorted(_MAPS)}")
+        validate.choice("shape", self.shape, sorted(_MAPS))
         for field in ("tol_px", "max_step_px", "min_sigma_px"):
-            value = getattr(self, field)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{field}: {value!r} must be finite and > 0")
+            validate.number(field, getattr(self, field), 0.0, low_open=True)
         for field in ("max_iter", "chunk"):
-            value = getattr(self, field)
-            if int(value) != value or value < 1:
-                raise ValueError(f"{field}: {value!r} must be an integer >= 1")
+            validate.integer(field, getattr(self, field), 1)
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
         return self._fit_all(windows)[0]

@@ -66,6 +66,7 @@ from estimator.base import (
 from estimator.bound import covariance_from_fisher
 from estimator.forward import FullForward, ShiftForward
 from estimator.lm import ABANDONED, MAX_ITER, LMSettings, levenberg_marquardt
+from simulator import validate
 from simulator.optics.forward import ForwardModel
 
 _DATASET = ForwardModel()  # the synthetic data set's optics and noise: the defaults below
@@ -237,20 +238,14 @@ class MaximumLikelihood(Estimator):
     forward: str = "full"
 
     def __post_init__(self) -> None:
-        if self.forward not in FORWARD_MODELS:
-            raise ValueError(f"forward: {self.forward!r} must be one of {FORWARD_MODELS}")
-        for name, lo, low_open in (("read_noise_e", 0.0, False), ("gain_e_per_adu", 0.0, True),
-                                   ("xtol_px", 0.0, True), ("ltol", 0.0, True), ("max_step_px", 0.0, True),
-                                   ("margin_px", 0.0, False), ("min_flux_sigma", 0.0, False),
-                                   ("alias_tolerance", 0.0, True), ("min_energy_fraction", 0.0, False)):
-            value = getattr(self, name)
-            ok = isinstance(value, (int, float)) and math.isfinite(value) and (value > lo if low_open else value >= lo)
-            if not ok:
-                raise ValueError(f"{name}: {value!r} must be a finite number {'>' if low_open else '>='} {lo}")
-        if not (isinstance(self.max_misfit_sigma, (int, float)) and self.max_misfit_sigma > 0):
-            raise ValueError(f"max_misfit_sigma: {self.max_misfit_sigma!r} must be a number > 0 (inf: no check)")
-        if isinstance(self.max_iter, bool) or not isinstance(self.max_iter, int) or not 1 <= self.max_iter <= 10_000:
-            raise ValueError(f"max_iter: {self.max_iter!r} must be an integer in [1, 10000]")
+        validate.choice("forward", self.forward, FORWARD_MODELS)
+        for name, low_open in (("read_noise_e", False), ("gain_e_per_adu", True), ("xtol_px", True), ("ltol", True),
+                               ("max_step_px", True), ("margin_px", False), ("min_flux_sigma", False),
+                               ("alias_tolerance", True), ("min_energy_fraction", False)):
+            validate.number(name, getattr(self, name), 0.0, low_open=low_open)
+        if self.max_misfit_sigma != math.inf:  # inf: no misfit check
+            validate.number("max_misfit_sigma", self.max_misfit_sigma, 0.0, low_open=True)
+        validate.integer("max_iter", self.max_iter, 1, 10_000)
         from simulator.optics import Numerics, SpotModel
 
         numerics = self.numerics if self.numerics is not None else Numerics()

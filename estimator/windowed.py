@@ -8,6 +8,7 @@ import numpy as np
 
 from estimator.base import Estimate, Estimator, Flag, register, validate_inputs
 from estimator.classic import AdaptiveThresholdCoG, border_statistics
+from simulator import validate
 
 __all__ = ["WindowedCentroid", "half_light_radius"]
 
@@ -86,12 +87,9 @@ class WindowedCentroid(Estimator):
     border: int = 2
 
     def __post_init__(self) -> None:
-        for field in ("tol_px", "min_sigma_px"):
-            value = getattr(self, field)
-            if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"{field}: {value!r} must be finite and > 0")
-        if int(self.max_iter) != self.max_iter or self.max_iter < 1:
-            raise ValueError(f"max_iter: {self.max_iter!r} must be an integer >= 1")
+        validate.number("tol_px", self.tol_px, 0.0, low_open=True)
+        validate.number("min_sigma_px", self.min_sigma_px, 0.0, low_open=True)
+        validate.integer("max_iter", self.max_iter, 1)
 
     def _estimate_local(self, windows: np.ndarray, priors: np.ndarray | None) -> Estimate:
         return self._fit_all(windows)[0]

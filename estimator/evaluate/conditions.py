@@ -16,6 +16,8 @@ from typing import Any
 
 import numpy as np
 
+from simulator import validate
+
 __all__ = ["AberrationCondition", "CONDITIONS", "dataset_config", "render_condition", "render_conditions"]
 
 TWO_PI = 2.0 * math.pi
@@ -38,10 +40,10 @@ class AberrationCondition:
     seidel_rad: tuple[float, float, float, float, float]
 
     def __post_init__(self) -> None:
-        s = tuple(float(v) for v in self.seidel_rad)
-        if len(s) != 5 or not all(math.isfinite(v) for v in s):
-            raise ValueError(f"seidel_rad: {self.seidel_rad!r} must be five finite numbers (S1..S5, rad)")
-        object.__setattr__(self, "seidel_rad", s)
+        s = validate.array("seidel_rad", self.seidel_rad)
+        if s.shape != (5,):
+            raise validate.fail("seidel_rad", "five finite numbers (S1..S5, rad)", self.seidel_rad)
+        object.__setattr__(self, "seidel_rad", tuple(float(v) for v in s))
 
 
 def _pure(term: str, k: int, strength: float, label: str) -> AberrationCondition:
@@ -119,10 +121,8 @@ def render_conditions(config: Any, n_per_condition: int, seed: int,
     """:func:`render_condition` for each condition: ``n_per_condition`` spots with indices
     ``k * n_per_condition + [0, n)`` for condition ``k`` and the data set's configuration at seed ``seed``
     (so the spots are new draws, not those of the data set, and the same on every run)."""
-    if isinstance(n_per_condition, bool) or not isinstance(n_per_condition, int) or n_per_condition < 1:
-        raise ValueError(f"n_per_condition: {n_per_condition!r} must be an integer >= 1")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ValueError(f"seed: {seed!r} must be a non-negative integer")
+    n_per_condition = validate.integer("n_per_condition", n_per_condition, 1)
+    seed = validate.integer("seed", seed, 0)
     from simulator.dataset.generate import spot_model
 
     cfg = dataclasses.replace(config, seed=seed)

@@ -35,6 +35,7 @@ import numpy as np
 from estimator.base import PRIORS
 from estimator.evaluate import metrics
 from estimator.evaluate.timing import machine_info, set_threads, single_spot_rate, timed_estimate
+from simulator import validate
 
 __all__ = ["ABLATION", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "GAMMAS", "ablation",
            "build_estimators", "evaluate", "prior_users"]
@@ -120,15 +121,11 @@ class EvaluationSettings:
     single_budget_s: float = 10.0
 
     def __post_init__(self) -> None:
-        if self.split not in ("train", "val", "test"):
-            raise ValueError(f"split: {self.split!r} must be one of 'train', 'val', 'test'")
+        validate.choice("split", self.split, ("train", "val", "test"))
         for name, lo in (("quick_n", 1), ("sensitivity_n", 1), ("conditions_n", 0), ("single_n", 1), ("seed", 0),
                          ("conditions_seed", 0)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-                raise ValueError(f"{name}: {value!r} must be an integer >= {lo}")
-        if not (isinstance(self.single_budget_s, (int, float)) and self.single_budget_s > 0):
-            raise ValueError(f"single_budget_s: {self.single_budget_s!r} must be a number > 0")
+            validate.integer(name, getattr(self, name), lo)
+        validate.number("single_budget_s", self.single_budget_s, 0.0, low_open=True)
 
 
 @dataclasses.dataclass(frozen=True)

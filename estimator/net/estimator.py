@@ -27,6 +27,7 @@ import numpy as np
 
 from estimator.base import AZIMUTH, PRIORS, Estimate, Estimator, Flag, register, window_centre, window_frame_seidel
 from estimator.classic import weighted_centroid
+from simulator import validate
 
 __all__ = ["CHECKPOINT_DIR", "DEFAULT_CHECKPOINTS", "NetEstimator", "NoTokenNetEstimator", "PaperNetEstimator"]
 
@@ -94,13 +95,13 @@ class NetEstimator(Estimator):
         predictor = NetPredictor(path, device=self.device, batch_size=self.batch_size)
         if bool(predictor.condition) != self.conditioned:
             other = "net" if predictor.condition else "net-notoken"
-            raise ValueError(
-                f"checkpoint: {str(path)!r} holds a network trained "
-                f"{'with' if predictor.condition else 'without'} the condition token; use {other!r}"
-            )
+            raise validate.fail(
+                "checkpoint", f"a network trained {'with' if self.conditioned else 'without'} the condition token (this "
+                f"one was trained {'with' if predictor.condition else 'without'} it; use {other!r})", str(path))
         if self.design is not None and predictor.design != self.design:
             other = "net" if predictor.design == "robust" else "net-paper"
-            raise ValueError(f"checkpoint: {str(path)!r} holds a {predictor.design!r} network; use {other!r}")
+            raise validate.fail("checkpoint", f"a {self.design!r} network (this one is {predictor.design!r}; use {other!r})",
+                                str(path))
         object.__setattr__(self, "_predictor", predictor)
 
     @property

@@ -25,6 +25,8 @@ from dataclasses import asdict, dataclass
 import torch
 from torch import nn
 
+from simulator import validate
+
 WINDOW_PX = 32
 N_SEIDEL = 5
 
@@ -83,11 +85,8 @@ class Normalisation:
 
     def __post_init__(self) -> None:
         for name in ("image_std", "seidel_scale_rad", "bias_scale_px"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"Normalisation.{name} = {value!r}: must be finite and > 0")
-        if not math.isfinite(self.image_mean):
-            raise ValueError(f"Normalisation.image_mean = {self.image_mean!r}: must be finite")
+            validate.number(f"Normalisation.{name}", getattr(self, name), 0.0, low_open=True)
+        validate.number("Normalisation.image_mean", self.image_mean)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -117,39 +116,26 @@ class NetConfig:
     features), so that the network can undo the start's own scatter (``estimator.net.inputs``)."""
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "conv_channels", tuple(int(c) for c in self.conv_channels))
-        object.__setattr__(self, "conv_strides", tuple(int(s) for s in self.conv_strides))
-        object.__setattr__(self, "head_widths", tuple(int(w) for w in self.head_widths))
-        if len(self.conv_channels) == 0 or len(self.conv_channels) != len(self.conv_strides):
-            raise ValueError(
-                f"NetConfig.conv_channels {self.conv_channels} and conv_strides {self.conv_strides}: "
-                "must be non-empty and of equal length"
-            )
-        if any(c < 1 for c in self.conv_channels) or any(s not in (1, 2) for s in self.conv_strides):
-            raise ValueError(
-                f"NetConfig.conv_channels {self.conv_channels} must be >= 1 and conv_strides "
-                f"{self.conv_strides} in {{1, 2}}"
-            )
-        if WINDOW_PX % math.prod(self.conv_strides) != 0:
-            raise ValueError(f"NetConfig.conv_strides {self.conv_strides}: product must divide {WINDOW_PX}")
-        if self.heads < 1 or self.conv_channels[-1] % self.heads != 0:
-            raise ValueError(
-                f"NetConfig.heads = {self.heads}: must be >= 1 and divide the token width "
-                f"{self.conv_channels[-1]}"
-            )
-        if self.feedforward < 1 or any(w < 1 for w in self.head_widths):
-            raise ValueError(
-                f"NetConfig.feedforward = {self.feedforward}, head_widths = {self.head_widths}: must be >= 1"
-            )
-        if self.design not in DESIGNS:
-            raise ValueError(f"NetConfig.design = {self.design!r}: must be one of {DESIGNS}")
-        if not isinstance(self.start_input, bool) or (self.start_input and self.design != "robust"):
-            raise ValueError(f"NetConfig.start_input = {self.start_input!r}: true or false, and true only with "
-                             "design 'robust'")
+        channels = tuple(validate.integer("NetConfig.conv_channels", c, 1) for c in self.conv_channels)
+        strides = tuple(int(validate.choice("NetConfig.conv_strides", s, (1, 2))) for s in self.conv_strides)
+        widths = tuple(validate.integer("NetConfig.head_widths", w, 1) for w in self.head_widths)
+        object.__setattr__(self, "conv_channels", channels)
+        object.__setattr__(self, "conv_strides", strides)
+        object.__setattr__(self, "head_widths", widths)
+        if len(channels) == 0 or len(channels) != len(strides):
+            raise validate.fail("NetConfig.conv_channels", f"non-empty and as long as conv_strides {strides}", channels)
+        if WINDOW_PX % math.prod(strides) != 0:
+            raise validate.fail("NetConfig.conv_strides", f"strides whose product divides {WINDOW_PX}", strides)
+        validate.integer("NetConfig.heads", self.heads, 1)
+        if channels[-1] % self.heads != 0:
+            raise validate.fail("NetConfig.heads", f"a divisor of the token width {channels[-1]}", self.heads)
+        validate.integer("NetConfig.feedforward", self.feedforward, 1)
+        validate.choice("NetConfig.design", self.design, DESIGNS)
+        validate.flag("NetConfig.start_input", self.start_input)
+        if self.start_input and self.design != "robust":
+            raise validate.fail("NetConfig.start_input", "false unless design = 'robust'", self.start_input)
         for name in ("conv_dropout", "attention_dropout", "head_dropout"):
-            value = getattr(self, name)
-            if not 0.0 <= value < 1.0:
-                raise ValueError(f"NetConfig.{name} = {value!r}: must be in [0, 1)")
+            validate.number(f"NetConfig.{name}", getattr(self, name), 0.0, 1.0, high_open=True)
 
     @property
     def token_grid(self) -> int:

@@ -48,6 +48,7 @@ from estimator.net.data import (
 )
 from estimator.net.model import N_ABERRATION, AberrationConditionedNet, NetConfig, Normalisation
 from estimator.net.size import count_parameters
+from simulator import validate
 from simulator.io.atomic import save_figure
 
 LAST, BEST, LOG, CURVES = "last.pt", "best.pt", "train_log.jsonl", "curves.png"
@@ -88,35 +89,36 @@ class TrainConfig:
     nll_beta: float = 0.0
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "betas", tuple(float(b) for b in self.betas))
-        checks = {
-            "epochs": self.epochs >= 1,
-            "batch_size": self.batch_size >= 1,
-            "lr": 0.0 < self.lr < 1.0,
-            "final_lr": 0.0 <= self.final_lr <= self.lr,
-            "warmup_epochs": 0.0 <= self.warmup_epochs <= self.epochs,
-            "weight_decay": self.weight_decay >= 0.0,
-            "betas": len(self.betas) == 2 and all(0.0 <= b < 1.0 for b in self.betas),
-            "condition_noise": 0.0 <= self.condition_noise < 1.0,
-            "nll_beta": 0.0 <= self.nll_beta <= 1.0,
-            "patience": self.patience >= 1,
-            "limit": self.limit is None or self.limit >= 1,
-            "threads": self.threads is None or self.threads >= 1,
-            "max_minutes": self.max_minutes is None or self.max_minutes > 0.0,
-            "device": self.device == "cpu" or self.device.startswith("cuda"),
-            "init_sha256": self.init_sha256 is None or (
-                len(self.init_sha256) == 64 and all(c in "0123456789abcdef" for c in self.init_sha256)),
-        }
-        allowed = {
-            "epochs": ">= 1", "batch_size": ">= 1", "lr": "in (0, 1)", "final_lr": "in [0, lr]",
-            "warmup_epochs": "in [0, epochs]", "weight_decay": ">= 0", "betas": "two values in [0, 1)",
-            "condition_noise": "in [0, 1)", "patience": ">= 1", "limit": ">= 1 or None",
-            "threads": ">= 1 or None", "max_minutes": "> 0 or None", "device": "'cpu' or 'cuda[:k]'",
-            "init_sha256": "64 lower-case hex digits or None", "nll_beta": "in [0, 1]",
-        }
-        for name, ok in checks.items():
-            if not ok:
-                raise ValueError(f"TrainConfig.{name} = {getattr(self, name)!r}: must be {allowed[name]}")
+        validate.integer("TrainConfig.epochs", self.epochs, 1)
+        validate.integer("TrainConfig.batch_size", self.batch_size, 1)
+        validate.number("TrainConfig.lr", self.lr, 0.0, 1.0, low_open=True, high_open=True)
+        validate.number("TrainConfig.final_lr", self.final_lr, 0.0)
+        if self.final_lr > self.lr:
+            raise validate.fail("TrainConfig.final_lr", f"in [0, lr] (lr = {self.lr!r})", self.final_lr)
+        validate.number("TrainConfig.warmup_epochs", self.warmup_epochs, 0.0)
+        if self.warmup_epochs > self.epochs:
+            raise validate.fail("TrainConfig.warmup_epochs", f"in [0, epochs] (epochs = {self.epochs!r})",
+                                self.warmup_epochs)
+        validate.number("TrainConfig.weight_decay", self.weight_decay, 0.0)
+        betas = validate.array("TrainConfig.betas", self.betas, 0.0, 1.0, high_open=True)
+        if betas.shape != (2,):
+            raise validate.fail("TrainConfig.betas", "two values in [0, 1)", self.betas)
+        object.__setattr__(self, "betas", tuple(float(b) for b in betas))
+        validate.number("TrainConfig.condition_noise", self.condition_noise, 0.0, 1.0, high_open=True)
+        validate.number("TrainConfig.nll_beta", self.nll_beta, 0.0, 1.0)
+        validate.integer("TrainConfig.patience", self.patience, 1)
+        for name in ("limit", "threads"):
+            if getattr(self, name) is not None:
+                validate.integer(f"TrainConfig.{name}", getattr(self, name), 1)
+        if self.max_minutes is not None:
+            validate.number("TrainConfig.max_minutes", self.max_minutes, 0.0, low_open=True)
+        validate.instance("TrainConfig.device", self.device, str)
+        if not (self.device == "cpu" or self.device.startswith("cuda")):
+            raise validate.fail("TrainConfig.device", "'cpu' or 'cuda[:k]'", self.device)
+        if self.init_sha256 is not None and not (
+                isinstance(self.init_sha256, str) and len(self.init_sha256) == 64
+                and all(c in "0123456789abcdef" for c in self.init_sha256)):
+            raise validate.fail("TrainConfig.init_sha256", "64 lower-case hex digits or None", self.init_sha256)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

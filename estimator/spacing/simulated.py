@@ -29,6 +29,7 @@ import numpy as np
 
 from estimator.spacing.roster import Optics, Roster, build_roster
 from estimator.spacing.sequence import SequenceResult, evaluate_sequence
+from simulator import validate
 
 __all__ = ["DEFAULT_SNR_SWEEP_DB", "SimulatedConfig", "SimulatedSequence", "make_sequence", "run_simulated"]
 
@@ -80,23 +81,16 @@ class SimulatedConfig:
     optics: Optics = Optics()
 
     def __post_init__(self) -> None:
-        if isinstance(self.n_frames, bool) or not isinstance(self.n_frames, int) or not 2 <= self.n_frames <= 100_000:
-            raise ValueError(f"n_frames: {self.n_frames!r} must be an integer in [2, 100000]")
+        validate.integer("n_frames", self.n_frames, 2, 100_000)
         for name, lo, hi in (("spacing_px", self.optics.window, 1000.0), ("displacement_px", 0.0, 8.0),
                              ("snr_db", -10.0, 60.0), ("seidel_range_rad", 0.0, 4 * math.pi),
                              ("background_e", 0.0, 1e6), ("read_noise_e", 0.0, 1e4)):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and lo <= value <= hi):
-                raise ValueError(f"{name}: {value!r} must be a finite number in [{lo}, {hi}]")
-        if self.displacement not in ("uniform", "gaussian"):
-            raise ValueError(f"displacement: {self.displacement!r} must be 'uniform' or 'gaussian'")
-        if self.seidel_rad is not None:
-            s = np.asarray(self.seidel_rad, dtype=np.float64)
-            if s.shape != (2, 5) or not np.all(np.isfinite(s)):
-                raise ValueError(f"seidel_rad: shape {s.shape} must be (2, 5) finite radians (front, rear)")
-        xy = np.asarray(self.front_xy, dtype=np.float64)
-        if xy.shape != (2,) or not np.all(np.isfinite(xy)):
-            raise ValueError(f"front_xy: {self.front_xy!r} must be two finite frame px")
+            validate.number(name, getattr(self, name), lo, hi)
+        validate.choice("displacement", self.displacement, ("uniform", "gaussian"))
+        if self.seidel_rad is not None and validate.array("seidel_rad", self.seidel_rad).shape != (2, 5):
+            raise validate.fail("seidel_rad", "a (2, 5) array of finite radians (front, rear)", self.seidel_rad)
+        if validate.array("front_xy", self.front_xy).shape != (2,):
+            raise validate.fail("front_xy", "two finite numbers (frame px)", self.front_xy)
 
     @property
     def model_optics(self) -> Optics:

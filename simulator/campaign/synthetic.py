@@ -11,6 +11,7 @@ from typing import Any
 import numpy as np
 from scipy.special import erf
 
+from simulator import validate
 from simulator.campaign.rng import frame_rng
 
 __all__ = ["GaussianSpotFrames"]
@@ -49,16 +50,15 @@ class GaussianSpotFrames:
     read_noise_e: float = 3.0
 
     def __post_init__(self) -> None:
+        validate.integer("seed", self.seed, 0)
+        validate.integer("n_spots", self.n_spots, 0)
+        sigma = validate.number("sigma_px", self.sigma_px, 0.0, low_open=True)
+        validate.number("signal_e", self.signal_e, 0.0, low_open=True)
+        validate.number("background_e", self.background_e, 0.0)
+        validate.number("read_noise_e", self.read_noise_e, 0.0)
         rows, cols = self.shape
-        margin = 4.0 * self.sigma_px
-        if min(rows, cols) <= 2 * margin + 1:
-            raise ValueError(f"shape={self.shape} must exceed 2 * 4 sigma_px + 1 = {2 * margin + 1} px")
-        for name in ("sigma_px", "signal_e"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be > 0")
-        for name in ("background_e", "read_noise_e"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name}={getattr(self, name)!r} must be >= 0")
+        if min(rows, cols) <= 2 * 4.0 * sigma + 1:
+            raise validate.fail("shape", f"larger than 2 * 4 sigma_px + 1 = {2 * 4.0 * sigma + 1} px", self.shape)
 
     def __call__(self, index: int) -> tuple[np.ndarray, dict[str, Any]]:
         """Render frame ``index``: a float32 image ``[row, col]`` in electrons and its truth."""

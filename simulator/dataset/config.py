@@ -4,6 +4,7 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
+from .. import validate
 from ..optics import Numerics
 from ..optics.forward import ForwardModel, check_noise, detector_of, effective_read_noise
 
@@ -12,11 +13,6 @@ __all__ = ["DatasetConfig", "SPLITS", "detector_of", "effective_read_noise"]
 _DATASET = ForwardModel()  # the one place holding the data set's optics and noise defaults
 
 SPLITS = ("train", "val", "test")
-
-
-def _positive(name: str, value: float, hi: float = math.inf) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and 0 < value <= hi):
-        raise ValueError(f"{name} must be in (0, {hi}], got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -92,38 +88,29 @@ class DatasetConfig:
     azimuth_rad: float | None = None
 
     def __post_init__(self) -> None:
-        if isinstance(self.n, bool) or not isinstance(self.n, int) or not 3 <= self.n <= 10_000_000:
-            raise ValueError(f"n must be an integer in [3, 10000000], got {self.n!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"seed must be a non-negative integer, got {self.seed!r}")
-        fr = tuple(float(f) for f in self.split_fractions)
-        if len(fr) != 3 or any(not (0 < f < 1) for f in fr) or abs(sum(fr) - 1) > 1e-9:
-            raise ValueError(f"split_fractions must be three numbers in (0, 1) summing to 1, got {self.split_fractions!r}")
-        _positive("seidel_range_rad", self.seidel_range_rad, 100.0)
-        lo, hi = self.snr_db_range
-        if not (math.isfinite(lo) and math.isfinite(hi) and -20 <= lo <= hi <= 80):
-            raise ValueError(f"snr_db_range must satisfy -20 <= lo <= hi <= 80 dB, got {self.snr_db_range!r}")
-        if isinstance(self.window, bool) or not isinstance(self.window, int) or not 4 <= self.window <= 512:
-            raise ValueError(f"window must be an integer in [4, 512], got {self.window!r}")
-        if not (isinstance(self.translation_px, (int, float)) and 0 <= self.translation_px < self.window / 2):
-            raise ValueError(f"translation_px must be in [0, window/2 = {self.window / 2}), got {self.translation_px!r}")
+        validate.integer("n", self.n, 3, 10_000_000)
+        validate.integer("seed", self.seed, 0)
+        fractions = tuple(self.split_fractions)
+        if len(fractions) != 3 or abs(sum(validate.number(f"split_fractions[{i}]", f, 0.0, 1.0, low_open=True,
+                                                          high_open=True)
+                                          for i, f in enumerate(fractions)) - 1) > 1e-9:
+            raise validate.fail("split_fractions", "three numbers in (0, 1) summing to 1", self.split_fractions)
+        validate.number("seidel_range_rad", self.seidel_range_rad, 0.0, 100.0, low_open=True)
+        validate.number_range("snr_db_range", self.snr_db_range, -20.0, 80.0)
+        validate.integer("window", self.window, 4, 512)
+        validate.number("translation_px", self.translation_px, 0.0, self.window / 2, high_open=True)
         adc, background_e_range, read_noise_e_range = check_noise(
             self.background_e, self.read_noise_e, self.adc, self.background_e_range, self.read_noise_e_range)
-        if isinstance(self.shard_size, bool) or not isinstance(self.shard_size, int) or self.shard_size < 1:
-            raise ValueError(f"shard_size must be a positive integer, got {self.shard_size!r}")
+        validate.integer("shard_size", self.shard_size, 1)
         object.__setattr__(self, "background_e_range", background_e_range)
         object.__setattr__(self, "read_noise_e_range", read_noise_e_range)
         object.__setattr__(self, "adc", adc)
-        if not isinstance(self.random_azimuth, bool):
-            raise ValueError(f"random_azimuth must be true or false, got {self.random_azimuth!r}")
+        validate.flag("random_azimuth", self.random_azimuth)
         if self.azimuth_rad is not None:
-            if isinstance(self.azimuth_rad, bool) or not isinstance(self.azimuth_rad, (int, float)) \
-                    or not math.isfinite(self.azimuth_rad):
-                raise ValueError(f"azimuth_rad must be a finite number of radians or None, got {self.azimuth_rad!r}")
+            object.__setattr__(self, "azimuth_rad", validate.number("azimuth_rad", self.azimuth_rad))
             if self.random_azimuth:
-                raise ValueError("azimuth_rad and random_azimuth exclude each other: give one fixed azimuth or "
-                                 "random azimuths")
-            object.__setattr__(self, "azimuth_rad", float(self.azimuth_rad))
+                raise validate.fail("azimuth_rad", "None with random_azimuth (the two exclude each other: give "
+                                    "one fixed azimuth or random azimuths)", self.azimuth_rad)
 
     def split_sizes(self) -> dict[str, int]:
         """Samples per split; rounding leftovers go to train."""

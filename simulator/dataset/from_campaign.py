@@ -40,6 +40,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from .. import validate
 from .config import SPLITS
 from .generate import _rms_radius, cog, summarize
 from .manifest import FORMAT, begin, finish, prepare_folder
@@ -92,23 +93,18 @@ class ConversionConfig:
     shard_size: int = 5_000
 
     def __post_init__(self) -> None:
-        checks = {
-            "val_fraction": (_is_real(self.val_fraction) and 0.0 < self.val_fraction < 1.0, "in (0, 1)"),
-            "test_fraction": (_is_real(self.test_fraction) and 0.0 <= self.test_fraction < 1.0, "in [0, 1)"),
-            "seed": (_is_int(self.seed) and self.seed >= 0, "an integer >= 0"),
-            "relative_error": (_is_real(self.relative_error) and 0.0 <= self.relative_error <= 1.0, "in [0, 1]"),
-            "centres": (self.centres in CENTRES, f"one of {CENTRES}"),
-            "window": (_is_int(self.window) and 4 <= self.window <= 512, "an integer in [4, 512]"),
-            "azimuth_atol_rad": (_is_real(self.azimuth_atol_rad) and 0.0 <= self.azimuth_atol_rad < 0.5,
-                                 "in [0, 0.5) rad"),
-            "shard_size": (_is_int(self.shard_size) and self.shard_size >= 1, "an integer >= 1"),
-        }
-        for name, (ok, allowed) in checks.items():
-            if not ok:
-                raise ValueError(f"ConversionConfig.{name} = {getattr(self, name)!r}: must be {allowed}")
+        c = "ConversionConfig."
+        validate.number(c + "val_fraction", self.val_fraction, 0.0, 1.0, low_open=True, high_open=True)
+        validate.number(c + "test_fraction", self.test_fraction, 0.0, 1.0, high_open=True)
+        validate.integer(c + "seed", self.seed, 0)
+        validate.number(c + "relative_error", self.relative_error, 0.0, 1.0)
+        validate.choice(c + "centres", self.centres, CENTRES)
+        validate.integer(c + "window", self.window, 4, 512)
+        validate.number(c + "azimuth_atol_rad", self.azimuth_atol_rad, 0.0, 0.5, high_open=True)
+        validate.integer(c + "shard_size", self.shard_size, 1)
         if self.val_fraction + self.test_fraction >= 1.0:
-            raise ValueError(f"ConversionConfig.val_fraction + test_fraction = "
-                             f"{self.val_fraction + self.test_fraction!r}: must be < 1 (train keeps the rest)")
+            raise validate.fail(c + "val_fraction + test_fraction", "< 1 (train keeps the rest)",
+                                self.val_fraction + self.test_fraction)
 
     def split_counts(self, n_frames: int) -> dict[str, int]:
         """Frames per split: ``round(n f)`` for val and test (at least 1 where the fraction is > 0)."""
@@ -121,14 +117,6 @@ class ConversionConfig:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
-
-
-def _is_real(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def _is_int(value: Any) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True)

@@ -9,27 +9,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from .. import validate
+
 __all__ = ["DetectionParams", "ExpectedLayout", "ExpectedSpot", "params_from_scene", "saturation_of_scene",
            "DEFAULT_GHOST_FLUX_RATIO"]
 
 #: Without a traced layout, a spot fainter than this fraction of the brightest spot's flux is a ghost.
 DEFAULT_GHOST_FLUX_RATIO = 0.1
-
-
-def _check_number(name: str, value, lo: float, hi: float, lo_open: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a real number in {'(' if lo_open else '['}{lo:g}, {hi:g}]; got {value!r}")
-    number = float(value)
-    below = number <= lo if lo_open else number < lo
-    if not math.isfinite(number) or below or number > hi:
-        raise ValueError(f"{name} must be finite and in {'(' if lo_open else '['}{lo:g}, {hi:g}]; got {value!r}")
-    return number
-
-
-def _check_integer(name: str, value, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}]; got {value!r}")
-    return int(value)
 
 
 @dataclass(frozen=True)
@@ -55,7 +41,7 @@ class ExpectedLayout:
     def __post_init__(self) -> None:
         paths = [s.path for s in self.spots]
         if "front" not in paths or "rear" not in paths:
-            raise ValueError(f"layout.spots must hold a 'front' and a 'rear' spot; got paths {paths}")
+            raise validate.fail("layout.spots paths", "a list holding 'front' and 'rear'", paths)
 
     def spot(self, path: str) -> ExpectedSpot:
         """The expected spot of ``path``."""
@@ -146,22 +132,21 @@ class DetectionParams:
     ghost_match_radius_px: float = 8.0
 
     def __post_init__(self) -> None:
-        _check_number("k_sigma", self.k_sigma, 1.0, 1000.0)
-        _check_number("smoothing_sigma_px", self.smoothing_sigma_px, 0.3, 20.0)
-        _check_integer("min_area_px", self.min_area_px, 1, 10000)
-        _check_integer("background_stride", self.background_stride, 1, 64)
-        _check_number("relative_floor", self.relative_floor, 0.0, 0.999999)
-        _check_number("merge_peak_fraction", self.merge_peak_fraction, 0.0, 1.0, lo_open=True)
-        _check_number("merge_dip_fraction", self.merge_dip_fraction, 0.0, 1.0, lo_open=True)
-        _check_number("merge_min_separation_px", self.merge_min_separation_px, 1.0, 100.0)
+        validate.number("k_sigma", self.k_sigma, 1.0, 1000.0)
+        validate.number("smoothing_sigma_px", self.smoothing_sigma_px, 0.3, 20.0)
+        validate.integer("min_area_px", self.min_area_px, 1, 10000)
+        validate.integer("background_stride", self.background_stride, 1, 64)
+        validate.number("relative_floor", self.relative_floor, 0.0, 0.999999)
+        validate.number("merge_peak_fraction", self.merge_peak_fraction, 0.0, 1.0, low_open=True)
+        validate.number("merge_dip_fraction", self.merge_dip_fraction, 0.0, 1.0, low_open=True)
+        validate.number("merge_min_separation_px", self.merge_min_separation_px, 1.0, 100.0)
         if self.saturation_level is not None:
-            _check_number("saturation_level", self.saturation_level, -1e300, 1e300)
-        _check_number("saturation_margin", self.saturation_margin, 0.0, 1e300)
+            validate.number("saturation_level", self.saturation_level)
+        validate.number("saturation_margin", self.saturation_margin, 0.0, 1e300)
         if self.ghost_flux_ratio is not None:
-            _check_number("ghost_flux_ratio", self.ghost_flux_ratio, 0.0, 0.999999, lo_open=True)
-        if self.layout is not None and not isinstance(self.layout, ExpectedLayout):
-            raise ValueError(f"layout must be None or an ExpectedLayout; got {type(self.layout).__name__}")
-        _check_number("ghost_match_radius_px", self.ghost_match_radius_px, 0.0, 1e4, lo_open=True)
+            validate.number("ghost_flux_ratio", self.ghost_flux_ratio, 0.0, 0.999999, low_open=True)
+        validate.instance("layout", self.layout, ExpectedLayout, optional=True)
+        validate.number("ghost_match_radius_px", self.ghost_match_radius_px, 0.0, 1e4, low_open=True)
 
     @property
     def main_ghost_ratio(self) -> float:

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import check_array, check_generator, check_int
+from .. import validate
 
 #: Largest expected photo-electron count per pixel accepted: far above any full well, and well inside the
 #: range where NumPy's Poisson sampler is defined (about 9.2e18).
@@ -36,7 +36,7 @@ MAX_ADC_BITS = 24
 
 def _per_image(name: str, value: ArrayLike, leading_shape: tuple[int, ...]) -> np.ndarray:
     """Broadcast a scalar or a per-image array of shape ``leading_shape`` over the two pixel axes."""
-    array = check_array(name, value, 0.0)
+    array = validate.array(name, value, 0.0)
     if array.ndim and array.shape != leading_shape[len(leading_shape) - array.ndim :]:
         raise ValueError(
             f"{name} must be a scalar or have one value per image, shape {leading_shape}; got shape {array.shape}"
@@ -62,7 +62,7 @@ def expected_electrons(intensity: ArrayLike, signal_e: ArrayLike, background_e: 
     numpy.ndarray, float64, shape (..., H, W)
         ``signal_e * intensity + background_e`` in e-.
     """
-    image = check_array("intensity", intensity, 0.0)
+    image = validate.array("intensity", intensity, 0.0)
     if image.ndim < 2:
         raise ValueError(f"intensity must have at least 2 axes (..., H, W); got shape {image.shape}")
     leading = image.shape[:-2]
@@ -84,8 +84,8 @@ def shot_noise(expected_e: ArrayLike, rng: np.random.Generator) -> np.ndarray:
     numpy.ndarray, float64, same shape
         Integer-valued counts in e-.
     """
-    lam = check_array("expected_e", expected_e, 0.0, MAX_EXPECTED_E)
-    return check_generator("rng", rng).poisson(lam).astype(np.float64)
+    lam = validate.array("expected_e", expected_e, 0.0, MAX_EXPECTED_E)
+    return validate.generator("rng", rng).poisson(lam).astype(np.float64)
 
 
 def read_noise(electrons: ArrayLike, read_noise_e: ArrayLike, rng: np.random.Generator) -> np.ndarray:
@@ -107,21 +107,21 @@ def read_noise(electrons: ArrayLike, read_noise_e: ArrayLike, rng: np.random.Gen
     numpy.ndarray, float64, the broadcast shape
         ``electrons + read_noise_e * N(0, 1)`` in e-.
     """
-    charge = check_array("electrons", electrons)
-    sigma = check_array("read_noise_e", read_noise_e, 0.0)
+    charge = validate.array("electrons", electrons)
+    sigma = validate.array("read_noise_e", read_noise_e, 0.0)
     try:
         shape = np.broadcast_shapes(charge.shape, sigma.shape)
     except ValueError as error:
         raise ValueError(
             f"read_noise_e of shape {sigma.shape} does not broadcast to electrons of shape {charge.shape}"
         ) from error
-    return charge + sigma * check_generator("rng", rng).standard_normal(shape)
+    return charge + sigma * validate.generator("rng", rng).standard_normal(shape)
 
 
 def clip_full_well(electrons: ArrayLike, full_well_e: float) -> np.ndarray:
     """Saturate the collected charge at the full-well capacity (``min(electrons, full_well_e)``), in e-."""
-    charge = check_array("electrons", electrons)
-    capacity = float(check_array("full_well_e", full_well_e, 0.0, low_open=True))
+    charge = validate.array("electrons", electrons)
+    capacity = float(validate.array("full_well_e", full_well_e, 0.0, low_open=True))
     return np.minimum(charge, capacity)
 
 
@@ -131,9 +131,9 @@ def electrons_to_adu(electrons: ArrayLike, gain_e_per_adu: ArrayLike, offset_adu
     ``gain_e_per_adu`` is the conversion gain in e- per ADU, finite and > 0; ``offset_adu`` the bias level
     in ADU, finite and >= 0 (a bias keeps negative read-noise excursions inside an ADC's range).
     """
-    charge = check_array("electrons", electrons)
-    gain = check_array("gain_e_per_adu", gain_e_per_adu, 0.0, low_open=True)
-    offset = check_array("offset_adu", offset_adu, 0.0)
+    charge = validate.array("electrons", electrons)
+    gain = validate.array("gain_e_per_adu", gain_e_per_adu, 0.0, low_open=True)
+    offset = validate.array("offset_adu", offset_adu, 0.0)
     return charge / gain + offset
 
 
@@ -143,8 +143,8 @@ def quantise_adc(adu: ArrayLike, bits: int) -> np.ndarray:
     ``bits`` is an integer in [1, 24]. The result is float64 and integer-valued; every code is exact in
     float32 as well.
     """
-    signal = check_array("adu", adu)
-    depth = check_int("bits", bits, 1, MAX_ADC_BITS)
+    signal = validate.array("adu", adu)
+    depth = validate.integer("bits", bits, 1, MAX_ADC_BITS)
     return np.clip(np.rint(signal), 0.0, float(2**depth - 1))
 
 
@@ -156,9 +156,9 @@ def poisson_gaussian_mean(
     Shot and read noise have zero-mean fluctuations, and ties-to-even rounding adds no bias for a
     distribution that is smooth on the 1 ADU scale, so this is also the mean of quantised output there.
     """
-    lam = check_array("expected_e", expected_e, 0.0, MAX_EXPECTED_E)
-    gain = check_array("gain_e_per_adu", gain_e_per_adu, 0.0, low_open=True)
-    offset = check_array("offset_adu", offset_adu, 0.0)
+    lam = validate.array("expected_e", expected_e, 0.0, MAX_EXPECTED_E)
+    gain = validate.array("gain_e_per_adu", gain_e_per_adu, 0.0, low_open=True)
+    offset = validate.array("offset_adu", offset_adu, 0.0)
     return lam / gain + offset
 
 
@@ -188,7 +188,7 @@ def poisson_gaussian_variance(
         ``(lambda + sigma_r**2) / g**2`` in ADU^2 (``sigma_r**2 / g**2`` without shot noise). This is the
         variance a Gaussian approximation of the likelihood, or its Fisher information, uses.
     """
-    lam = check_array("expected_e", expected_e, 0.0, MAX_EXPECTED_E)
-    sigma = check_array("read_noise_e", read_noise_e, 0.0)
-    gain = check_array("gain_e_per_adu", gain_e_per_adu, 0.0, low_open=True)
+    lam = validate.array("expected_e", expected_e, 0.0, MAX_EXPECTED_E)
+    sigma = validate.array("read_noise_e", read_noise_e, 0.0)
+    gain = validate.array("gain_e_per_adu", gain_e_per_adu, 0.0, low_open=True)
     return ((lam if shot else 0.0) + sigma**2) / gain**2 + np.zeros_like(lam)

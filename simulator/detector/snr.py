@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ._validation import check_array
+from .. import validate
 
 #: Background of the synthetic data set, expected e- per pixel (dark charge and stray light in a closed
 #: laser bench: a few e- per exposure).
@@ -28,8 +28,8 @@ DEFAULT_READ_NOISE_E = 3.0
 
 
 def _noise_floor(background_e: ArrayLike, read_noise_e: ArrayLike) -> np.ndarray:
-    background = check_array("background_e", background_e, 0.0)
-    sigma = check_array("read_noise_e", read_noise_e, 0.0)
+    background = validate.array("background_e", background_e, 0.0)
+    sigma = validate.array("read_noise_e", read_noise_e, 0.0)
     return background + sigma**2
 
 
@@ -38,7 +38,7 @@ def peak_snr(peak_signal_e: ArrayLike, background_e: ArrayLike, read_noise_e: Ar
 
     ``peak_signal_e`` is in e-, > 0; ``background_e`` in e- per pixel, >= 0; ``read_noise_e`` in e- rms, >= 0.
     """
-    peak = check_array("peak_signal_e", peak_signal_e, 0.0, low_open=True)
+    peak = validate.array("peak_signal_e", peak_signal_e, 0.0, low_open=True)
     return peak / np.sqrt(peak + _noise_floor(background_e, read_noise_e))
 
 
@@ -66,8 +66,8 @@ def snr_db_of(
     numpy.ndarray, float64, the broadcast shape
         ``20 log10(S_peak / sqrt(S_peak + B + sigma_r^2))`` with ``S_peak = peak_fraction * signal_e``.
     """
-    signal = check_array("signal_e", signal_e, 0.0, low_open=True)
-    fraction = check_array("peak_fraction", peak_fraction, 0.0, 1.0, low_open=True)
+    signal = validate.array("signal_e", signal_e, 0.0, low_open=True)
+    fraction = validate.array("peak_fraction", peak_fraction, 0.0, 1.0, low_open=True)
     return 20.0 * np.log10(peak_snr(fraction * signal, background_e, read_noise_e))
 
 
@@ -99,8 +99,8 @@ def photons_for_snr(
     numpy.ndarray, float64, the broadcast shape
         Total signal photo-electrons of the whole spot (the ``signal_e`` of the data set), > 0.
     """
-    snr2 = 10.0 ** (check_array("snr_db", snr_db) / 10.0)
-    fraction = check_array("peak_fraction", peak_fraction, 0.0, 1.0, low_open=True)
+    snr2 = 10.0 ** (validate.array("snr_db", snr_db) / 10.0)
+    fraction = validate.array("peak_fraction", peak_fraction, 0.0, 1.0, low_open=True)
     floor = _noise_floor(background_e, read_noise_e)
     peak = 0.5 * snr2 * (1.0 + np.sqrt(1.0 + 4.0 * floor / snr2))
     return peak / fraction
@@ -118,8 +118,8 @@ def total_snr_db_of(
     background and read noise it is ``sqrt(N)``, and the peak SNR in dB is this value plus
     ``10 log10(peak_fraction)`` (see ``docs/noise.md``).
     """
-    signal = check_array("signal_e", signal_e, 0.0, low_open=True)
-    pixels = check_array("n_pixels", n_pixels, 1.0)
+    signal = validate.array("signal_e", signal_e, 0.0, low_open=True)
+    pixels = validate.array("n_pixels", n_pixels, 1.0)
     return 20.0 * np.log10(signal / np.sqrt(signal + pixels * _noise_floor(background_e, read_noise_e)))
 
 
@@ -129,7 +129,7 @@ def peak_fraction_of(intensity: ArrayLike) -> np.ndarray:
     ``intensity`` has shape (..., H, W), is finite and >= 0, and is normalised so that the whole image
     plane sums to 1 (the spot model's convention); returns the maximum over the last two axes, shape (...).
     """
-    image = check_array("intensity", intensity, 0.0)
+    image = validate.array("intensity", intensity, 0.0)
     if image.ndim < 2:
         raise ValueError(f"intensity must have at least 2 axes (..., H, W); got shape {image.shape}")
     fraction = image.max(axis=(-2, -1))

@@ -20,8 +20,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import validate
 from . import noise
-from ._validation import check_array, check_float_dtype, check_generator, check_int, check_scalar
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class Background:
     name: ClassVar[str] = "background"
 
     def __post_init__(self) -> None:
-        level = check_scalar("background.level_e", self.level_e, 0.0, noise.MAX_EXPECTED_E)
+        level = validate.number("background.level_e", self.level_e, 0.0, noise.MAX_EXPECTED_E)
         object.__setattr__(self, "level_e", level)
 
     def __call__(self, values: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -79,7 +79,7 @@ class FullWell:
 
     def __post_init__(self) -> None:
         object.__setattr__(
-            self, "capacity_e", check_scalar("full_well.capacity_e", self.capacity_e, 0.0, low_open=True)
+            self, "capacity_e", validate.number("full_well.capacity_e", self.capacity_e, 0.0, low_open=True)
         )
 
     def __call__(self, values: np.ndarray, rng: np.random.Generator) -> np.ndarray:
@@ -105,7 +105,7 @@ class ReadNoise:
     name: ClassVar[str] = "read"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "sigma_e", check_scalar("read.sigma_e", self.sigma_e, 0.0))
+        object.__setattr__(self, "sigma_e", validate.number("read.sigma_e", self.sigma_e, 0.0))
 
     def __call__(self, values: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return noise.read_noise(values, self.sigma_e, rng)
@@ -132,8 +132,8 @@ class Gain:
     name: ClassVar[str] = "gain"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "e_per_adu", check_scalar("gain.e_per_adu", self.e_per_adu, 0.0, low_open=True))
-        object.__setattr__(self, "offset_adu", check_scalar("gain.offset_adu", self.offset_adu, 0.0))
+        object.__setattr__(self, "e_per_adu", validate.number("gain.e_per_adu", self.e_per_adu, 0.0, low_open=True))
+        object.__setattr__(self, "offset_adu", validate.number("gain.offset_adu", self.offset_adu, 0.0))
 
     def __call__(self, values: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return noise.electrons_to_adu(values, self.e_per_adu, self.offset_adu)
@@ -157,7 +157,7 @@ class Adc:
     name: ClassVar[str] = "adc"
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "bits", check_int("adc.bits", self.bits, 1, noise.MAX_ADC_BITS))
+        object.__setattr__(self, "bits", validate.integer("adc.bits", self.bits, 1, noise.MAX_ADC_BITS))
 
     def __call__(self, values: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         return noise.quantise_adc(values, self.bits)
@@ -197,9 +197,7 @@ class DetectorNoise:
 
     def __post_init__(self) -> None:
         for name, cls in STAGE_TYPES.items():
-            value = getattr(self, name)
-            if value is not None and not isinstance(value, cls):
-                raise ValueError(f"{name} must be None or a {cls.__name__}; got {value!r}")
+            validate.instance(name, getattr(self, name), cls, optional=True)
 
     @classmethod
     def from_tables(cls, tables: Mapping[str, Mapping[str, Any] | None]) -> "DetectorNoise":
@@ -259,9 +257,9 @@ class DetectorNoise:
         numpy.ndarray, same shape
             Noisy pixel values in :attr:`unit`.
         """
-        out_dtype = check_float_dtype("dtype", dtype)
-        values = check_array("expected_e", expected_e, 0.0, noise.MAX_EXPECTED_E)
-        check_generator("rng", rng)
+        out_dtype = validate.float_dtype("dtype", dtype)
+        values = validate.array("expected_e", expected_e, 0.0, noise.MAX_EXPECTED_E)
+        validate.generator("rng", rng)
         for stage in self.stages:
             values = stage(values, rng)
         return values.astype(out_dtype, copy=False)
@@ -279,7 +277,7 @@ class DetectorNoise:
         -------
         (mean, var) : float64 arrays of the input's shape, in :attr:`unit` and its square.
         """
-        mean = check_array("expected_e", expected_e, 0.0, noise.MAX_EXPECTED_E)
+        mean = validate.array("expected_e", expected_e, 0.0, noise.MAX_EXPECTED_E)
         var = np.zeros_like(mean)
         for stage in self.stages:
             mean, var = stage.moments(mean, var)

@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import numbers
 from typing import Any
 
 import numpy as np
 
+from .. import validate
 from ..detector.snr import DEFAULT_BACKGROUND_E, DEFAULT_READ_NOISE_E
 from .numerics import Numerics
 
@@ -46,34 +46,25 @@ def check_noise(background_e: Any, read_noise_e: Any, adc: Any = None, backgroun
 
     Raises
     ------
-    ValueError
-        Naming the setting and its allowed range.
+    simulator.errors.UsageError
+        Naming the setting and its allowed range (:mod:`simulator.validate`).
     """
-    if not (isinstance(background_e, (int, float)) and 0 <= background_e < 1e9):
-        raise ValueError(f"background_e must be in [0, 1e9) e- per pixel, got {background_e!r}")
-    if not (isinstance(read_noise_e, (int, float)) and 0 <= read_noise_e < 1e6):
-        raise ValueError(f"read_noise_e must be in [0, 1e6) e- rms, got {read_noise_e!r}")
+    validate.number("background_e", background_e, 0.0, 1e9, high_open=True)
+    validate.number("read_noise_e", read_noise_e, 0.0, 1e6, high_open=True)
     ranges = []
     for name, value, top in (("background_e_range", background_e_range, 1e6),
                              ("read_noise_e_range", read_noise_e_range, 1e4)):
-        if value is None:
-            ranges.append(None)
-            continue
-        pair = tuple(float(v) for v in value)
-        if len(pair) != 2 or not all(math.isfinite(v) for v in pair) or not 0 <= pair[0] <= pair[1] <= top:
-            raise ValueError(f"{name} must be two numbers 0 <= lo <= hi <= {top:g}, got {value!r}")
-        ranges.append(pair)
+        ranges.append(None if value is None else validate.number_range(name, value, 0.0, top))
     if adc is not None:
         try:
             gain, bits, offset = adc
         except (TypeError, ValueError):
-            raise ValueError(f"adc must be (gain_e_per_adu, bits, offset_adu), got {adc!r}") from None
-        if not (isinstance(gain, (int, float)) and math.isfinite(gain) and 0 < gain <= 1e4):
-            raise ValueError(f"adc gain_e_per_adu must be in (0, 1e4] e- per ADU, got {gain!r}")
-        if isinstance(bits, bool) or int(bits) != bits or not 1 <= int(bits) <= 24:
-            raise ValueError(f"adc bits must be an integer in [1, 24], got {bits!r}")
-        if not (isinstance(offset, (int, float)) and math.isfinite(offset) and 0 <= offset < 2 ** int(bits)):
-            raise ValueError(f"adc offset_adu must be in [0, 2**bits = {2 ** int(bits)}), got {offset!r}")
+            raise validate.fail("adc", "(gain_e_per_adu, bits, offset_adu)", adc) from None
+        validate.number("adc.gain_e_per_adu", gain, 0.0, 1e4, low_open=True)
+        if isinstance(bits, float) and bits.is_integer():
+            bits = int(bits)  # a JSON or command-line 12.0
+        bits = validate.integer("adc.bits", bits, 1, 24)
+        validate.number(f"adc.offset_adu (2**bits = {2 ** bits})", offset, 0.0, 2.0 ** bits, high_open=True)
         adc = (float(gain), int(bits), float(offset))
     return adc, ranges[0], ranges[1]
 
@@ -142,19 +133,11 @@ class ForwardModel:
     read_noise_e_range: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
-        p, a = self.pixels_per_lambda_f_over_d, self.w0_over_r
-        if isinstance(p, bool) or not (isinstance(p, (int, float)) and math.isfinite(p) and 0.05 < p <= 100.0):
-            raise ValueError(f"pixels_per_lambda_f_over_d must be in (0.05, 100], got {p!r}")
-        if isinstance(a, bool) or not (isinstance(a, (int, float)) and math.isfinite(a) and 0.01 < a <= 100.0):
-            raise ValueError(f"w0_over_r must be in (0.01, 100], got {a!r}")
-        if isinstance(self.window, bool) or not isinstance(self.window, numbers.Integral) or not 4 <= self.window <= 512:
-            raise ValueError(f"window must be an integer in [4, 512] pixels, got {self.window!r}")
-        object.__setattr__(self, "window", int(self.window))
-        if not isinstance(self.stop, (bool, np.bool_)):
-            raise ValueError(f"stop must be true or false, got {self.stop!r}")
-        object.__setattr__(self, "stop", bool(self.stop))
-        if not isinstance(self.numerics, Numerics):
-            raise ValueError(f"numerics must be a simulator.optics.Numerics, got {self.numerics!r}")
+        validate.number("pixels_per_lambda_f_over_d", self.pixels_per_lambda_f_over_d, 0.05, 100.0, low_open=True)
+        validate.number("w0_over_r", self.w0_over_r, 0.01, 100.0, low_open=True)
+        object.__setattr__(self, "window", validate.integer("window", self.window, 4, 512))
+        object.__setattr__(self, "stop", validate.flag("stop", self.stop))
+        validate.instance("numerics", self.numerics, Numerics)
         adc, bg_range, rn_range = check_noise(self.background_e, self.read_noise_e, self.adc,
                                               self.background_e_range, self.read_noise_e_range)
         object.__setattr__(self, "adc", adc)

@@ -7,22 +7,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from .. import validate
+
 __all__ = ["Numerics", "SUBPIXEL_RULES", "DTYPES", "PUPIL_LADDER"]
 
 SUBPIXEL_RULES = ("gauss-legendre", "midpoint")
 DTYPES = ("float32", "float64")
 #: Pupil grids tried by ``Numerics(pupil_samples="auto")``, smallest first (the data set's 96 among them).
 PUPIL_LADDER = (64, 96, 128, 192, 256)
-
-
-def _check_int(name: str, value, lo: int, hi: int) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or not lo <= value <= hi:
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
-
-
-def _check_float(name: str, value, lo: float, hi: float) -> None:
-    if not isinstance(value, (int, float)) or not (lo < float(value) <= hi):
-        raise ValueError(f"{name} must be a number in ({lo}, {hi}], got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -69,12 +61,10 @@ class Numerics:
 
     def __post_init__(self) -> None:
         if self.pupil_samples != "auto":
-            _check_int("pupil_samples", self.pupil_samples, 8, 1024)
-        _check_int("subpixel", self.subpixel, 1, 16)
-        _check_int("batch_size", self.batch_size, 1, 1 << 20)
-        if self.subpixel_rule not in SUBPIXEL_RULES:
-            raise ValueError(f"subpixel_rule must be one of {SUBPIXEL_RULES}, got {self.subpixel_rule!r}")
-        if self.dtype not in DTYPES:
-            raise ValueError(f"dtype must be one of {DTYPES}, got {self.dtype!r}")
-        _check_float("tail_amplitude", self.tail_amplitude, 0.0, 0.1)
-        _check_float("alias_tolerance", self.alias_tolerance, 0.0, 1.0)
+            validate.integer("pupil_samples", self.pupil_samples, 8, 1024)
+        validate.integer("subpixel", self.subpixel, 1, 16)
+        validate.integer("batch_size", self.batch_size, 1, 1 << 20)
+        validate.choice("subpixel_rule", self.subpixel_rule, SUBPIXEL_RULES)
+        validate.choice("dtype", self.dtype, DTYPES)
+        validate.number("tail_amplitude", self.tail_amplitude, 0.0, 0.1, low_open=True)
+        validate.number("alias_tolerance", self.alias_tolerance, 0.0, 1.0, low_open=True)

@@ -20,13 +20,9 @@ SCENE = Path(__file__).resolve().parents[2] / "scenes" / "wedge-49px.toml"
 
 
 def net_buildable() -> bool:
-    """Whether ``net`` is registered and its checkpoint present (then there is nothing to skip)."""
-    if "net" not in estimator.names():
-        pytest.skip("estimator 'net' is not registered")
-    try:
-        estimator.get("net")
-    except FileNotFoundError:
-        return False
+    """``net`` is registered and its shipped checkpoint loads (a failure, not a skip, when it does not)."""
+    assert "net" in estimator.names(), "estimator 'net' is not registered"
+    estimator.get("net")
     return True
 
 
@@ -71,7 +67,7 @@ def test_bad_inputs_are_rejected_naming_them():
         spacing_stats([1.0], [1.0])
     with pytest.raises(ValueError, match="displacement_px"):
         SimulatedConfig(displacement_px=20.0)
-    with pytest.raises(ValueError, match="displacement: 'sine'"):
+    with pytest.raises(ValueError, match="displacement = 'sine'"):
         SimulatedConfig(displacement="sine")
     with pytest.raises(ValueError, match="truth_pairs"):
         along_axis(np.zeros((1, 2, 2)))
@@ -107,9 +103,17 @@ def test_only_estimators_that_render_rotated_priors_take_the_azimuth():
     assert {n: takes_azimuth(e) for n, e in roster.estimators.items()} == {"cog": False, "gfit": False, "mle": True}
 
 
-def test_net_is_skipped_cleanly_without_its_checkpoint():
-    if net_buildable():
-        pytest.skip("a net checkpoint exists: nothing to skip")
+def test_net_is_skipped_cleanly_without_its_checkpoint(monkeypatch):
+    import estimator.spacing.roster as roster_module
+
+    real_build = roster_module.estimator.build
+
+    def build(name, *args, **kwargs):
+        if name == "net":
+            raise FileNotFoundError("checkpoint 'nowhere/net.pt' not found")
+        return real_build(name, *args, **kwargs)
+
+    monkeypatch.setattr(roster_module.estimator, "build", build)
     roster = build_roster(Optics(), ["net", "cog"])
     assert list(roster.estimators) == ["cog"]
     assert "net" in roster.skipped and "checkpoint" in roster.skipped["net"]
@@ -161,13 +165,11 @@ def test_spacing_command_on_a_campaign_writes_the_report(campaign, tmp_path):
         assert entry["priors"] == "perturbed 1%" and entry["n_frames"] == 3
         assert entry["bound_px"] > 0
     assert seq["estimators"]["mle"]["prior_frame"] == "field frame + azimuth_rad"
-    if not net_buildable():
-        assert "net" in seq["skipped"] and "net" not in seq["estimators"]
+    assert net_buildable() and "net" not in seq["skipped"] and "net" in seq["estimators"]
 
 
 def test_option_chooses_the_network_checkpoint_and_is_recorded(campaign, tmp_path):
-    if not net_buildable():
-        pytest.skip("no shipped net checkpoint to copy")
+    assert net_buildable()
     from estimator.net.estimator import DEFAULT_CHECKPOINTS
     copy = tmp_path / "copy.pt"
     copy.write_bytes(DEFAULT_CHECKPOINTS["net"].read_bytes())
@@ -217,8 +219,7 @@ def test_finetune_report_puts_before_and_after_side_by_side(campaign, tmp_path):
     """scripts/finetune_report.py on a work folder laid out as scripts/finetune_bench.sh leaves it."""
     import importlib.util
 
-    if not net_buildable():
-        pytest.skip("no shipped net checkpoint")
+    assert net_buildable()
     from estimator.net.estimator import DEFAULT_CHECKPOINTS
 
     script = SCENE.parents[1] / "scripts" / "finetune_report.py"

@@ -30,15 +30,15 @@ def test_every_command_reports_a_bad_command_line_in_one_line(capsys, argv, need
 
 
 @pytest.mark.parametrize("option, needle", [
-    (["--n", "2"], "n must be an integer in [3, 10000000], got 2"),
+    (["--n", "2"], "n = 2: must be an integer in [3, 10000000]"),
     (["--n", "abc"], "argument --n: invalid int value: 'abc'"),
-    (["--seed", "-1"], "seed must be a non-negative integer"),
+    (["--seed", "-1"], "seed = -1: must be an integer >= 0"),
     (["--snr-db", "30", "5"], "snr_db_range"),
     (["--translation", "16"], "translation_px"),
     (["--seidel-range", "nan"], "seidel_range_rad"),
     (["--read-noise-e", "-1"], "read_noise_e"),
     (["--background-e", "-2"], "background_e"),
-    (["--window", "2"], "window must be an integer in [4, 512]"),
+    (["--window", "2"], "window = 2: must be an integer in [4, 512]"),
     (["--shard-size", "0"], "shard_size"),
     (["--pupil-samples", "3"], "pupil_samples"),
     (["--subpixel", "0"], "subpixel"),
@@ -65,7 +65,7 @@ def test_evaluate_checks_names_and_options_before_the_bound(capsys, dataset, tmp
     fails(capsys, ["evaluate", "--data", dataset, "--estimators", "cog", "--set", "mle.max_iter=60", "--out", out],
           "options for ['mle']: not among the estimators run (cog)")
     fails(capsys, ["evaluate", "--data", dataset, "--estimators", "cog,mle", "--set", "mle.max_iter=0", "--out", out],
-          "max_iter: 0 must be an integer in [1, 10000]")
+          "max_iter = 0: must be an integer in [1, 10000]")
     fails(capsys, ["evaluate", "--data", dataset, "--estimators", "mle", "--set", "mle.bogus=1", "--out", out],
           "options for 'mle'", "bogus")
     assert not out.exists()  # not even the folder
@@ -73,9 +73,9 @@ def test_evaluate_checks_names_and_options_before_the_bound(capsys, dataset, tmp
 
 @pytest.mark.parametrize("argv, needles", [
     (["--set", "netcheckpoint"], ["--set: 'netcheckpoint' must look like NAME.KEY=VALUE"]),
-    (["--quick", "--quick-n", "0"], ["quick_n: 0 must be an integer >= 1"]),
+    (["--quick", "--quick-n", "0"], ["quick_n = 0: must be an integer >= 1"]),
     (["--split", "holdout"], ["argument --split: invalid choice: 'holdout'"]),
-    (["--conditions-n", "-1"], ["conditions_n: -1 must be an integer >= 0"]),
+    (["--conditions-n", "-1"], ["conditions_n = -1: must be an integer >= 0"]),
 ])
 def test_evaluate_refuses_bad_options(capsys, dataset, tmp_path, argv, needles):
     fails(capsys, ["evaluate", "--data", dataset, "--estimators", "cog", "--out", tmp_path / "ev", *argv], *needles)
@@ -93,8 +93,8 @@ def test_evaluate_with_an_out_that_is_a_file_fails_at_once(capsys, dataset, tmp_
 
 
 @pytest.mark.parametrize("argv, needle", [
-    (["--epochs", "0"], "TrainConfig.epochs = 0: must be >= 1"),
-    (["--lr", "2"], "TrainConfig.lr = 2.0: must be in (0, 1)"),
+    (["--epochs", "0"], "TrainConfig.epochs = 0: must be an integer >= 1"),
+    (["--lr", "2"], "TrainConfig.lr = 2.0: must be a finite real number in (0, 1)"),
     (["--batch", "0"], "TrainConfig.batch_size = 0"),
     (["--init", "nowhere.pt"], "TrainConfig.init_checkpoint = 'nowhere.pt': no such file"),
 ])
@@ -160,7 +160,7 @@ def test_debug_adds_the_traceback(capsys, tmp_path):
     assert main(["--debug", "dataset", "--n", "2", "--out", str(tmp_path / "ds")]) == 2
     err = capsys.readouterr().err
     assert "Traceback (most recent call last)" in err
-    assert err.strip().splitlines()[-1] == "doublespot dataset: error: n must be an integer in [3, 10000000], got 2"
+    assert err.strip().splitlines()[-1] == "doublespot dataset: error: n = 2: must be an integer in [3, 10000000]"
     assert main(["dataset", "--n", "2", "--out", str(tmp_path / "ds"), "--debug"]) == 2  # after the command too
     assert "Traceback" in capsys.readouterr().err
 

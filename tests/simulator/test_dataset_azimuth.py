@@ -39,8 +39,8 @@ def test_fixed_azimuth_in_the_manifest_only_when_given():
 
 
 @pytest.mark.parametrize("kwargs, match", [
-    ({"azimuth_rad": float("nan")}, "azimuth_rad must be a finite"),
-    ({"azimuth_rad": True}, "azimuth_rad must be a finite"),
+    ({"azimuth_rad": float("nan")}, "azimuth_rad = nan: must be a finite real number"),
+    ({"azimuth_rad": True}, "azimuth_rad = True: must be a finite real number"),
     ({"azimuth_rad": 1.0, "random_azimuth": True}, "exclude each other"),
 ])
 def test_bad_fixed_azimuth_is_refused_naming_the_field(kwargs, match):

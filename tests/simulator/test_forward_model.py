@@ -101,7 +101,7 @@ def test_effective_read_noise_and_detector():
     ({"pixels_per_lambda_f_over_d": 0.0}, "pixels_per_lambda_f_over_d"), ({"w0_over_r": -1.0}, "w0_over_r"),
     ({"window": 3}, "window"), ({"window": 32.0}, "window"), ({"stop": "no"}, "stop"),
     ({"numerics": {"pupil_samples": 96}}, "numerics"), ({"background_e": -1.0}, "background_e"),
-    ({"read_noise_e": float("nan")}, "read_noise_e"), ({"adc": (2.0, 30, 0.0)}, "adc bits"),
+    ({"read_noise_e": float("nan")}, "read_noise_e"), ({"adc": (2.0, 30, 0.0)}, "adc.bits"),
     ({"read_noise_e_range": (3.0, 1.0)}, "read_noise_e_range"),
 ])
 def test_bad_values_are_refused_naming_the_field(kwargs, name):

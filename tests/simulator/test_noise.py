@@ -309,5 +309,5 @@ def test_bad_input_raises_value_error_naming_the_argument(argument, call):
 
 
 def test_non_generator_rng_is_refused():
-    with pytest.raises(TypeError, match="rng must be a numpy.random.Generator"):
+    with pytest.raises(TypeError, match="rng = .* object: must be a numpy.random.Generator"):
         DetectorNoise(shot=ShotNoise())(np.ones(3), 0)
