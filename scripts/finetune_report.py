@@ -36,7 +36,9 @@ def build(work: Path) -> dict:
     start = next(r for r in records if r["event"] == "start")
     epochs = [r for r in records if r["event"] == "epoch"]
     end = next((r for r in reversed(records) if r["event"] == "end"), None)
-    manifest = json.loads((work / "dataset" / "manifest.json").read_text())
+    from simulator.dataset.model import Dataset
+
+    manifest = Dataset.open(work / "dataset").manifest.to_dict()  # the one checked reader of a data set
     best = min(epochs, key=lambda r: r["val_rmse_px"]) if epochs else None
     sequences = {}
     for name, seq in after["bench"].items():

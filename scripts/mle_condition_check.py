@@ -13,7 +13,6 @@ at 20 dB. Prints a table; writes nothing.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -42,12 +41,18 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mle_condition_check: --conditions {unknown} unknown (known: {sorted(known)})" if unknown
               else f"mle_condition_check: --n={args.n} must be >= 1", file=sys.stderr)
         return 2
-    manifest = Path(args.data) / "manifest.json"
-    if not manifest.is_file():
-        print(f"mle_condition_check: --data: {manifest} not found (scripts/dataset_summary.sh makes it)",
+    from simulator.dataset.model import Dataset
+    from simulator.errors import InputError
+
+    try:
+        raw = Dataset.open(args.data).manifest.config
+    except InputError as error:
+        print(f"mle_condition_check: --data: {error}", file=sys.stderr)
+        return 2
+    if not raw:
+        print(f"mle_condition_check: --data: {args.data} has no generator config (use a `doublespot dataset` set)",
               file=sys.stderr)
         return 2
-    raw = json.loads(manifest.read_text())["config"]
     cfg = dataset_config(raw)
     model = spot_model(cfg)
     mle = type(estimator.get("mle")).from_dataset_config(raw)  # as doublespot evaluate builds it

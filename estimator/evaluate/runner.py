@@ -22,7 +22,6 @@ Steps of :func:`evaluate` (one fixed order):
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import os
 import time
@@ -252,17 +251,16 @@ def evaluate(settings: EvaluationSettings, command: str = "",
     from estimator.evaluate.conditions import CONDITIONS, dataset_config, render_conditions
     from simulator.dataset import load_split
     from simulator.dataset.generate import spot_model
-    from simulator.dataset.manifest import read_manifest
+    from simulator.dataset.model import Dataset
 
     t_start = time.perf_counter()
     set_threads(settings.threads)
     directory = Path(settings.data_dir)
-    manifest = read_manifest(directory)  # a data set folder whose generation finished
-    manifest_path = directory / "manifest.json"
-    manifest_bytes = manifest_path.read_bytes()
-    if "config" not in manifest:
-        raise ValueError(f"data_dir: {str(manifest_path)!r} has no 'config' (spot model and noise settings)")
-    config = manifest["config"]
+    dataset = Dataset.open(directory)  # a data set folder whose generation finished
+    if not dataset.manifest.config:
+        raise ValueError(f"data_dir: {str(dataset.manifest_path)!r} has no 'config' (spot model and noise "
+                         "settings): evaluate a set made by `doublespot dataset`")
+    config = dict(dataset.manifest.config)
     ds_config = dataset_config(config)
     model = spot_model(ds_config)
     load0 = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
@@ -328,7 +326,7 @@ def evaluate(settings: EvaluationSettings, command: str = "",
     report = {
         "format": "doublespot-accuracy-vs-time/1",
         "command": command,
-        "data": {"dir": str(directory), "manifest_sha256": hashlib.sha256(manifest_bytes).hexdigest(),
+        "data": {"dir": str(directory), "manifest_sha256": dataset.manifest_sha256,
                  "split": settings.split, "n": int(n), "n_split": int(n_split), "quick": settings.quick,
                  "subset_seed": settings.seed if settings.quick else None, "config": config},
         "machine": machine,

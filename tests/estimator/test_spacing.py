@@ -15,6 +15,7 @@ from estimator.spacing.metrics import along_axis, pair_spacing, spacing_bound, s
 from estimator.spacing.roster import Optics, build_roster, takes_azimuth
 from estimator.spacing.simulated import SimulatedConfig, make_sequence, run_simulated
 from simulator.cli import main
+from simulator.errors import InputError
 
 SCENE = Path(__file__).resolve().parents[2] / "scenes" / "wedge-49px.toml"
 
@@ -240,9 +241,15 @@ def test_finetune_report_puts_before_and_after_side_by_side(campaign, tmp_path):
            {"event": "end", "reason": "epochs", "wall_s": 60.0}]
     (work / "run" / "train_log.jsonl").write_text("".join(json.dumps(r) + "\n" for r in log))
     (work / "dataset").mkdir()
-    (work / "dataset" / "manifest.json").write_text(json.dumps(
-        {"n": 6, "split_sizes": {"train": 4, "val": 2}, "campaigns": [{"scene_name": "wedge-49px", "seed": 1,
-                                                                      "n_frames": 3, "n_used": 3}]}))
+    from simulator.dataset.model import FORMAT
+
+    manifest = {"n": 6, "split_sizes": {"train": 4, "val": 2}, "campaigns": [{"scene_name": "wedge-49px", "seed": 1,
+                                                                            "n_frames": 3, "n_used": 3}]}
+    (work / "dataset" / "manifest.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match="format None"):  # read through Dataset.open: not a data set manifest
+        module.build(work)
+    manifest.update(format=FORMAT, complete=True, files=[], source="campaign")
+    (work / "dataset" / "manifest.json").write_text(json.dumps(manifest))
     report = module.build(work)
     seq = report["sequences"]["wedge-49px"]
     before = json.loads((work / "before" / "spacing.json").read_text())["bench"]["wedge-49px"]["estimators"]
