@@ -31,6 +31,7 @@ import numpy as np
 
 from estimator.spacing.roster import Optics, Roster, build_roster
 from estimator.spacing.sequence import SequenceResult, evaluate_sequence
+from simulator.optics.forward import scene_noise
 
 __all__ = ["BenchFrames", "bench_optics", "collect_frames", "find_scene", "priors_label", "render_sequence",
            "run_bench"]
@@ -44,11 +45,9 @@ def priors_label(relative_error: float, exact: bool) -> str:
 def bench_optics(scene: Any) -> Optics:
     """Spot-model sampling of ``scene`` and its effective per-pixel Gaussian noise in e- (module notes)."""
     p, w0_over_r = scene.psf_sampling()
-    sigma_r = scene.noise.read.sigma_e if scene.noise is not None and scene.noise.read is not None else 0.0
-    adc = scene.detector.adc
-    quant = 0.0 if adc is None else adc.gain_e_per_adu ** 2 / 12.0
+    _, read_noise_e = scene_noise(scene)
     return Optics(pixels_per_lambda_f_over_d=float(p), w0_over_r=float(w0_over_r), window=int(scene.psf.window_px),
-                  stop=scene.stop is not None, read_noise_e=math.sqrt(sigma_r ** 2 + quant))
+                  stop=scene.stop is not None, read_noise_e=read_noise_e)
 
 
 def render_sequence(scene_path: str | Path, n_frames: int, out_dir: str | Path, overrides: Any = None,

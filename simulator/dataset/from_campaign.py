@@ -32,7 +32,6 @@ the order given, frame indices ascending) and ``k`` 0 for front, 1 for rear.
 """
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -41,6 +40,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from .. import validate
+from ..optics.forward import scene_noise
 from .config import SPLITS
 from .generate import _rms_radius, cog, summarize
 from .manifest import FORMAT, begin, finish, prepare_folder
@@ -181,15 +181,6 @@ def open_campaign(folder: str | Path, scene: Any = None, overrides: Sequence[str
     return Campaign(opened.folder, scene, record.to_dict(), opened.manifest_sha256, opened.frames)
 
 
-def _noise_of(scene: Any) -> tuple[float, float]:
-    """``(background_e, effective read noise e- rms)`` of a scene's frames (module notes)."""
-    background = scene.background.level_e if scene.background is not None else 0.0
-    sigma_r = scene.noise.read.sigma_e if scene.noise is not None and scene.noise.read is not None else 0.0
-    adc = scene.detector.adc
-    quantisation = 0.0 if adc is None else adc.gain_e_per_adu ** 2 / 12.0
-    return float(background), math.sqrt(sigma_r ** 2 + quantisation)
-
-
 def _shift_onto(intensity: np.ndarray, source_origin, target_origin, window: int) -> np.ndarray:
     """The part of a window at ``source_origin`` that falls into a ``window``-sized one at ``target_origin``
     (frame px ``(x, y)``), in the target's pixels; zero where the source has none."""
@@ -271,7 +262,7 @@ def pair_samples(frame: Any, scene: Any, model: Any, config: ConversionConfig,
     peak_fraction = expected.max(axis=(1, 2))
     if np.any(peak_fraction <= 0):
         return "a spot's light lies outside its cut window"
-    background_e, read_noise_e = _noise_of(scene)
+    background_e, read_noise_e = scene_noise(scene)
     power = np.array([s.power for s in spots], dtype=np.float64)
     # float32 holds photo-electron counts (integers, or ADU codes times an integer gain) exactly below 2^24.
     windows = cut.astype(np.float32)
@@ -454,7 +445,7 @@ def _folder_of(c: Campaign) -> Any:
 
 
 def _campaign_record(c: Campaign, n_used: int) -> dict[str, Any]:
-    background_e, read_noise_e = _noise_of(c.scene)
+    background_e, read_noise_e = scene_noise(c.scene)
     p, w0_over_r = c.scene.psf_sampling()
     return {
         "folder": str(c.folder),

@@ -28,7 +28,7 @@ from .. import validate
 from ..detector.snr import DEFAULT_BACKGROUND_E, DEFAULT_READ_NOISE_E
 from .numerics import Numerics
 
-__all__ = ["ForwardModel", "OPTICS_KEYS", "NOISE_KEYS", "check_noise", "detector_of", "effective_read_noise"]
+__all__ = ["ForwardModel", "OPTICS_KEYS", "NOISE_KEYS", "check_noise", "detector_of", "effective_read_noise", "scene_noise"]
 
 OPTICS_KEYS: tuple[str, ...] = ("pixels_per_lambda_f_over_d", "w0_over_r", "window", "stop")
 """The spot model's optics, keyword names of :class:`simulator.optics.SpotModel` and of the estimators."""
@@ -91,6 +91,17 @@ def effective_read_noise(read_noise_e, adc: tuple[float, int, float] | None):
         out = np.array([math.sqrt(float(detector_of(float(v), adc).variance(np.zeros(1))[0]) * adc[0] ** 2)
                         for v in r.ravel()]).reshape(r.shape)
     return float(out) if out.ndim == 0 else out
+
+
+def scene_noise(scene: Any) -> tuple[float, float]:
+    """``(background_e, effective read noise e- rms)`` of a scene's frames (:mod:`simulator.scene`): its
+    background level (0 without one) and :func:`effective_read_noise` of its read noise and ADC, the
+    Gaussian noise per pixel that the frames' windows carry in electrons."""
+    background = scene.background.level_e if scene.background is not None else 0.0
+    sigma_r = scene.noise.read.sigma_e if scene.noise is not None and scene.noise.read is not None else 0.0
+    adc = scene.detector.adc
+    spec = None if adc is None else (float(adc.gain_e_per_adu), int(adc.bit_depth), float(adc.offset_adu))
+    return float(background), float(effective_read_noise(float(sigma_r), spec))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -152,3 +152,19 @@ def test_window_frame_seidel_lives_beside_the_seidel_coefficients():
     assert np.allclose(pupil.seidel_coefficients(out, np.zeros(1)), pupil.seidel_coefficients(s, np.full(1, np.pi)))
     for path in (ROOT / "simulator").rglob("*.py"):
         assert "from estimator.base import window_frame_seidel" not in path.read_text(), path
+
+
+def test_scene_noise_is_the_detector_models_effective_read_noise():
+    """The one derivation of a scene's per-pixel Gaussian noise (background level; read noise plus the ADC's
+    quantisation from the detector model's moments), used by the spacing bench and dataset-from-campaign."""
+    import math
+
+    from simulator.optics.forward import effective_read_noise, scene_noise
+    from simulator.scene import load_scene
+
+    root = Path(__file__).resolve().parents[2]
+    scene = load_scene(root / "scenes" / "wedge-49px.toml")  # background 20 e-/px, read 5 e-, ADC gain 5 e-/ADU
+    background, read = scene_noise(scene)
+    assert background == 20.0
+    assert read == pytest.approx(math.sqrt(5.0 ** 2 + 5.0 ** 2 / 12.0), rel=1e-15)
+    assert read == effective_read_noise(5.0, (5.0, scene.detector.adc.bit_depth, scene.detector.adc.offset_adu))
