@@ -28,6 +28,7 @@ import numpy as np
 from estimator.base import AZIMUTH, PRIORS, Estimate, Estimator, Flag, register, window_centre, window_frame_seidel
 from estimator.classic import weighted_centroid
 from simulator import validate
+from simulator.optics.pupil import WINDOW_FRAME_ATOL_RAD
 
 __all__ = ["CHECKPOINT_DIR", "DEFAULT_CHECKPOINTS", "NetEstimator", "NoTokenNetEstimator", "PaperNetEstimator"]
 
@@ -109,11 +110,9 @@ class NetEstimator(Estimator):
         """The :class:`estimator.net.predict.NetPredictor` in use."""
         return self._predictor
 
-    #: Largest distance (rad) of a prior's azimuth from a multiple of pi that is snapped onto it: a
-    #: relative coefficient error of the same size (twice that for astigmatism, ``window_frame_seidel``).
-    #: The bench's pointing jitter moves the spots' azimuth by up to ~1e-2 rad off pi; 0.02 rad keeps
-    #: the snapping error at the level of a 1-2 % calibration.
-    azimuth_atol_rad: ClassVar[float] = 0.02
+    #: Largest distance (rad) of a prior's azimuth from a multiple of pi that is snapped onto it
+    #: (:data:`simulator.optics.pupil.WINDOW_FRAME_ATOL_RAD`).
+    azimuth_atol_rad: ClassVar[float] = WINDOW_FRAME_ATOL_RAD
 
     def _estimate_local_at_azimuth(self, windows: np.ndarray, priors: np.ndarray | None,
                                    azimuth_rad: np.ndarray | None) -> Estimate:

@@ -26,12 +26,10 @@ import numpy as np
 import estimator
 from estimator.base import AZIMUTH, Estimator, validate_azimuth
 from simulator.optics.forward import ForwardModel
-from simulator.optics.pupil import window_frame_seidel
+from simulator.optics.pupil import WINDOW_FRAME_ATOL_RAD, window_frame_seidel
 
 __all__ = ["Optics", "Roster", "WINDOW_FRAME_ATOL_RAD", "build_roster", "estimate_pairs", "takes_azimuth"]
 
-WINDOW_FRAME_ATOL_RAD = 0.02
-"""Largest distance from a multiple of pi at which rotated priors are snapped to the window frame, rad."""
 
 Optics = ForwardModel
 """Optics and noise the windows were made with (what the model-based estimators must assume): the

@@ -14,7 +14,7 @@ bench pipeline shared with ``doublespot spacing`` (:func:`simulator.campaign.pip
    front and rear spots by default, exactly as the bench's estimators receive them
    (:mod:`estimator.spacing.bench`); ``centres="truth"`` centres them on the paraxial truth instead;
 4. labels from the frame's truth header: ``truth_xy = position_px - origin`` (window px, float64),
-   ``seidel`` = the truth Seidel vector in the window frame (:func:`estimator.base.window_frame_seidel` at
+   ``seidel`` = the truth Seidel vector in the window frame (:func:`simulator.optics.pupil.window_frame_seidel` at
    the spot's azimuth, which the pointing jitter moves by a few mrad from a multiple of pi: snapped within
    ``azimuth_atol_rad``; a spot beyond it skips its frame), optionally times ``1 + relative_error * eps``,
    ``cog_xy`` with the data set's :func:`~simulator.dataset.generate.cog` on the stored float32 window,
@@ -41,6 +41,7 @@ import numpy as np
 
 from .. import validate
 from ..optics.forward import scene_noise
+from ..optics.pupil import WINDOW_FRAME_ATOL_RAD
 from .config import SPLITS
 from .generate import _rms_radius, cog, summarize
 from .manifest import FORMAT, begin, finish, prepare_folder
@@ -89,7 +90,7 @@ class ConversionConfig:
     relative_error: float = 0.0
     centres: str = "detected"
     window: int = 32
-    azimuth_atol_rad: float = 0.02
+    azimuth_atol_rad: float = WINDOW_FRAME_ATOL_RAD
     shard_size: int = 5_000
 
     def __post_init__(self) -> None:

@@ -17,12 +17,19 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["BASIS_NAMES", "PupilGrid", "make_pupil_grid", "seidel_coefficients", "phase_gradient",
+__all__ = ["BASIS_NAMES", "WINDOW_FRAME_ATOL_RAD", "PupilGrid", "make_pupil_grid", "seidel_coefficients", "phase_gradient",
            "subpixel_nodes", "alias_energy_fraction", "AliasCheck", "gradient_basis", "validate_azimuth",
            "window_frame_seidel"]
 
 BASIS_NAMES = ("r4", "r2u", "r2v", "u2-v2", "2uv", "r2", "u", "v")
 _STOP_EDGE_SUPERSAMPLE = 16
+
+WINDOW_FRAME_ATOL_RAD = 0.02
+"""Largest distance (rad) of a prior's azimuth from a multiple of pi at which the consumers of five
+window-frame coefficients (the paper-design networks, the spacing roster, dataset-from-campaign) snap it
+onto that multiple (:func:`window_frame_seidel` with ``atol``): a relative coefficient error of at most
+that angle, twice it for astigmatism. The bench's pointing jitter moves its spots' azimuths by up to
+~1e-2 rad off pi; 0.02 rad keeps the snapping error at the level of a 1-2 % calibration."""
 
 
 @dataclass(frozen=True)
