@@ -144,7 +144,7 @@ def run(args: argparse.Namespace) -> int:
             sim_results.append((snr, result))
             print(report.table(sequences[result.name]))
         sim_section = {"config": {k: v for k, v in vars(config).items() if k not in ("snr_db", "optics")}
-                       | {"optics": vars(config.optics), "snr_db": list(args.snr_db),
+                       | {"optics": config.optics.to_dict(), "snr_db": list(args.snr_db),
                           "seidel_draw": "one vector per spot per sequence, uniform in +-seidel_range_rad"},
                        "seidel_rad": seq.seidel.tolist(), "sequences": sequences}
     bench_section, bench_results = None, []

@@ -261,3 +261,18 @@ def test_finetune_report_puts_before_and_after_side_by_side(campaign, tmp_path):
     assert "net (fine-tuned)" in md and "0.0500 px before" in md and "wedge-49px seed 1 (3 of 3 frames)" in md
     assert module.main([str(work), "--out", str(tmp_path / "docs")]) == 0
     assert json.loads((tmp_path / "docs" / "finetune-bench.json").read_text())["sequences"] == report["sequences"]
+
+
+def test_simulated_cli_writes_its_report(tmp_path):
+    """`doublespot spacing --simulated` end to end: the JSON report with the config's optics (the keys the
+    report has always had, plus the forward model's noise and numerics) and one sequence per SNR."""
+    out = tmp_path / "report"
+    assert main(["spacing", "--simulated", "--sim-frames", "12", "--snr-db", "20", "--estimators", "cog,atcog",
+                 "--no-figures", "--quiet", "--out", str(out)]) == 0
+    report = json.loads((out / "spacing.json").read_text())
+    optics = report["simulated"]["config"]["optics"]
+    assert {"pixels_per_lambda_f_over_d", "w0_over_r", "window", "stop", "read_noise_e"} <= set(optics)
+    assert optics["numerics"]["pupil_samples"] >= 64 and report["simulated"]["config"]["snr_db"] == [20.0]
+    (seq,) = report["simulated"]["sequences"].values()
+    assert seq["n_frames"] == 12 and set(seq["estimators"]) == {"cog", "atcog"}
+    assert report["bench"] is None
