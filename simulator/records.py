@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import re
 from collections.abc import Callable
-from typing import Annotated, Any
+from typing import Annotated, Any, ClassVar
 
 from pydantic import BaseModel, BeforeValidator, ConfigDict, ValidationError
+
+from .errors import InputError
 
 __all__ = ["Record", "checked", "describe", "SHA256_HEX"]
 
@@ -24,6 +26,29 @@ class Record(BaseModel):
     """Base of the on-disk records: frozen, unknown keys kept as they are, no value converted."""
 
     model_config = ConfigDict(extra="allow", frozen=True, strict=True)
+
+    #: What the record is, in the message for data that is not a JSON object ("a campaign manifest").
+    KIND: ClassVar[str] = "a record"
+
+    @classmethod
+    def parse(cls, data: Any, source: str) -> Any:
+        """``data`` (a parsed JSON value, or a record of this class, returned as it is) validated as this
+        record.
+
+        Raises
+        ------
+        InputError
+            ``SOURCE: holds a list, not KIND (a JSON object)``, or ``SOURCE: field = value: reason`` for
+            every bad field (:func:`describe`); ``source`` is put in the message as given.
+        """
+        if isinstance(data, cls):
+            return data
+        if not isinstance(data, dict):
+            raise InputError(f"{source}: holds a {type(data).__name__}, not {cls.KIND} (a JSON object)")
+        try:
+            return cls.model_validate(data)
+        except ValidationError as error:
+            raise InputError(f"{source}: {describe(error)}") from None
 
     def to_dict(self) -> dict[str, Any]:
         """The record as the JSON-ready mapping it was read from (keys that were absent stay absent)."""

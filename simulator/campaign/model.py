@@ -16,14 +16,13 @@ import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
-from pydantic import ValidationError
 
 from simulator.errors import InputError
 from simulator.io.frame_truth import FrameTruth
-from simulator.records import SHA256_HEX, Record, checked, describe
+from simulator.records import SHA256_HEX, Record, checked
 
 from .manifest import _FORMAT, _FORMAT_VERSION, _PATTERN, MANIFEST_NAME, CampaignIdentity, Manifest
 
@@ -67,6 +66,8 @@ class RecordedFrame(NamedTuple):
 class CampaignManifest(Record):
     """A campaign folder's ``manifest.json``."""
 
+    KIND: ClassVar[str] = "a campaign manifest"
+
     format: checked(str, lambda v: v == _FORMAT, f"must be {_FORMAT!r} (not a campaign manifest)")
     format_version: checked(int, lambda v: v == _FORMAT_VERSION and not isinstance(v, bool), f"must be {_FORMAT_VERSION}")
     scene_hash: Text
@@ -84,12 +85,7 @@ class CampaignManifest(Record):
     @classmethod
     def from_dict(cls, data: Any, source: str | os.PathLike = MANIFEST_NAME) -> CampaignManifest:
         """Validate parsed manifest ``data``; raises :class:`InputError` ``'SOURCE': field = value: reason``."""
-        if not isinstance(data, dict):
-            raise InputError(f"{str(source)!r}: holds a {type(data).__name__}, not a campaign manifest (a JSON object)")
-        try:
-            return cls.model_validate(data)
-        except ValidationError as error:
-            raise InputError(f"{str(source)!r}: {describe(error)}") from None
+        return cls.parse(data, repr(str(source)))
 
     @classmethod
     def from_manifest(cls, manifest: Manifest) -> CampaignManifest:

@@ -19,13 +19,13 @@ import os
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
-from pydantic import ValidationError, ValidationInfo, field_validator
+from pydantic import ValidationInfo, field_validator
 
 from ..errors import ChecksumError, InputError
-from ..records import SHA256_HEX, Record, checked, describe
+from ..records import SHA256_HEX, Record, checked
 
 __all__ = ["MANIFEST_NAME", "FORMAT", "SHARD_PATTERN", "SPLIT_NAMES", "ShardEntry", "DatasetManifest", "Dataset",
            "manifest_json", "read_shard_bytes",
@@ -78,6 +78,8 @@ class DatasetManifest(Record):
     as written. ``complete`` is absent in manifests written before it existed (read as ``True``).
     """
 
+    KIND: ClassVar[str] = "a data set manifest"
+
     format: checked(str, lambda v: v == FORMAT, f"must be {FORMAT!r} (not a data set manifest)")
     complete: checked(bool, lambda v: isinstance(v, bool), "must be true or false") = True
     files: checked(list[ShardEntry], lambda v: isinstance(v, list), "must be a list of shard records")
@@ -98,12 +100,7 @@ class DatasetManifest(Record):
         InputError
             ``'SOURCE': field = value: reason`` for every bad field (``files[0].sha256 = 'xyz': ...``).
         """
-        if not isinstance(data, dict):
-            raise InputError(f"{str(source)!r}: holds a {type(data).__name__}, not a data set manifest (a JSON object)")
-        try:
-            return cls.model_validate(data)
-        except ValidationError as error:
-            raise InputError(f"{str(source)!r}: {describe(error)}") from None
+        return cls.parse(data, repr(str(source)))
 
     def to_json(self) -> bytes:
         """The manifest's file bytes (:func:`manifest_json` of :meth:`to_dict`)."""

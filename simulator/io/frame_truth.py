@@ -9,12 +9,10 @@ frame file's header.
 from __future__ import annotations
 
 import math
-from typing import Any
-
-from pydantic import ValidationError
+from typing import Any, ClassVar
 
 from simulator.errors import InputError
-from simulator.records import Record, checked, describe
+from simulator.records import Record, checked
 
 __all__ = ["SpotTruth", "FrameTruth"]
 
@@ -51,6 +49,8 @@ class SpotTruth(Record):
 class FrameTruth(Record):
     """The truth a frame carries (schema in :mod:`simulator.io.truth` and :mod:`simulator.render.truth`)."""
 
+    KIND: ClassVar[str] = "a frame truth"
+
     scene_hash: Text
     seed: Count
     frame_index: Count
@@ -63,14 +63,7 @@ class FrameTruth(Record):
     @classmethod
     def from_dict(cls, data: Any, source: str = "truth") -> FrameTruth:
         """Validate a truth dict; raises :class:`InputError` ``SOURCE: field = value: reason``."""
-        if isinstance(data, FrameTruth):
-            return data
-        if not isinstance(data, dict):
-            raise InputError(f"{source}: holds a {type(data).__name__}, not a frame truth (a JSON object)")
-        try:
-            return cls.model_validate(data)
-        except ValidationError as error:
-            raise InputError(f"{source}: {describe(error)}") from None
+        return cls.parse(data, source)
 
     def spot(self, path: str) -> SpotTruth:
         """The spot of ``path`` (``"front"``, ``"rear"``, ``"ghost2"`` ...); raises naming the frame."""
