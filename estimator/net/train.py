@@ -269,9 +269,11 @@ def _device(name: str) -> torch.device:
     return torch.device(name)
 
 
-def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = True, robust: bool | None = None) -> None:
-    """Loss and RMSE per epoch. A robust run (epoch records with ``val_nll``) plots its Gaussian NLL on a
-    linear axis (it is negative) with the validation NLL beside it, and the RMSE of the position offset."""
+def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = True, robust: bool | None = None,
+                  nll_beta: float = 0.0) -> None:
+    """Loss and RMSE per epoch. A robust run (epoch records with ``val_nll``) plots its training loss on a
+    linear axis (it is negative; the beta-NLL when ``nll_beta > 0``, labelled so) with the validation's plain
+    Gaussian NLL beside it, and the RMSE of the position offset."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -281,10 +283,13 @@ def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = Tru
     robust = any("val_nll" in h for h in history) if robust is None else robust
     fig, (ax_loss, ax_rmse) = plt.subplots(1, 2, figsize=(10, 4))
     if robust:
-        ax_loss.plot(epochs, [h["train_loss"] for h in history], "o-", label="train")
+        train = f"train (beta-NLL, beta {nll_beta:g})" if nll_beta > 0 else "train"
+        ax_loss.plot(epochs, [h["train_loss"] for h in history], "o-", label=train)
         if any("val_nll" in h for h in history):
-            ax_loss.plot(epochs, [h.get("val_nll", float("nan")) for h in history], "s-", label="validation")
-        ax_loss.set(xlabel="epoch", ylabel="Gaussian NLL per spot (both axes)", title="Loss (Gaussian NLL)")
+            ax_loss.plot(epochs, [h.get("val_nll", float("nan")) for h in history], "s-",
+                         label="validation (Gaussian NLL)")
+        ax_loss.set(xlabel="epoch", ylabel="loss per spot (both axes)",
+                    title="Loss (Gaussian NLL" + (", beta-weighted in training)" if nll_beta > 0 else ")"))
         ax_loss.legend()
     else:
         ax_loss.semilogy(epochs, [h["train_loss"] for h in history], "o-")
@@ -565,7 +570,8 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         if improved:
             save_checkpoint(checkpoint, out_dir / BEST)
         _log(log_path, record)
-        _write_curves(history, out_dir / CURVES, any(getattr(config.net, k) > 0 for k in DROPOUT_FIELDS), robust)
+        _write_curves(history, out_dir / CURVES, any(getattr(config.net, k) > 0 for k in DROPOUT_FIELDS), robust,
+                      config.nll_beta)
         if config.progress:
             tqdm.write(f"epoch {epoch + 1}: loss {record['train_loss']:.4g}, val RMSE {val_rmse:.4g} px "
                        f"(best {best_rmse:.4g} at {best_epoch + 1}), {last_epoch_s:.0f} s")
