@@ -254,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", default="docs/benchmarks", help="folder for render-speed.json and .md")
     parser.add_argument("--full-sequences", action="store_true",
                         help="also render both bench sequences (1738 and 1797 frames) end to end and report "
-                             "wall time, frames/s and load (quiet machine; ~1 h on 2 cores)")
+                             "wall time, frames/s and load (quiet machine; about 8 min with 2 workers on 2 cores)")
     parser.add_argument("--full-workers", type=int, default=2, help="workers of the full sequences (default 2)")
     parser.add_argument("--full-frames", type=int, default=None, metavar="N",
                         help="render only the first N frames of each sequence (a quick try; marked partial)")
