@@ -6,7 +6,6 @@ shards (split in train / val / test) with arrays ``windows`` (n, 32, 32) float32
 """
 from __future__ import annotations
 
-import hashlib
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -77,11 +76,9 @@ def shard_paths(data_dir: str | Path, split: str) -> list[Path]:
 
 
 def manifest_hash(data_dir: str | Path) -> str:
-    """SHA-256 (hex) of the data set's ``manifest.json`` bytes: identifies the data set in checkpoints."""
-    path = Path(data_dir) / "manifest.json"
-    if not path.is_file():
-        raise ValueError(f"data_dir = {str(data_dir)!r}: no manifest.json")
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    """SHA-256 (hex) of the data set's ``manifest.json`` bytes: identifies the data set in checkpoints
+    (:attr:`simulator.dataset.model.Dataset.manifest_sha256` of the checked manifest)."""
+    return open_dataset(data_dir).manifest_sha256
 
 
 def load_split(data_dir: str | Path, split: str, limit: int | None = None) -> SpotTensors:
