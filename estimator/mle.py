@@ -14,11 +14,13 @@ a pixel only when read noise falls below ``-sigma_r^2 - mu`` (about 1e-4 of the 
 
 Algorithm (all spots at once, one Python loop over iterations only):
 
-1. Start: the background is the median of the window's border pixels; two candidate positions, the
-   centre of gravity of the background-subtracted, positive part of the window corrected by the model's
-   own CoG offset at the prior (a coma or tilt moves the CoG away from the paraxial point), and the peak of
-   its cross-correlation with the model template; the flux is the background-subtracted sum over the
-   window's energy fraction. The candidate with the higher likelihood starts the fit.
+1. Start (``start="model"``): the background is the median of the window's border pixels; two candidate
+   positions, the centre of gravity of the background-subtracted, positive part of the window corrected by
+   the model's own CoG offset at the prior (a coma or tilt moves the CoG away from the paraxial point), and
+   the peak of its cross-correlation with the model template (shifts up to half the window); the flux is
+   the background-subtracted sum over the window's energy fraction. The candidate with the higher
+   likelihood starts the fit. ``start`` can restrict it to one of the two or take a classic estimator's
+   position instead (:data:`START_POINTS`; ``scripts/bench_mle_speed.py`` compares them).
 2. Levenberg-Marquardt on the Fisher-scoring normal equations ``(F + lambda diag F) step = grad L``;
    the position step is capped at ``max_step_px`` per iteration, the flux kept positive and the background
    above ``-sigma_r^2 / 2`` (so every ``v_k > 0``). A trial is accepted when ``L`` does not decrease.
@@ -35,11 +37,17 @@ Algorithm (all spots at once, one Python loop over iterations only):
    more than ``max_misfit_sigma`` of its standard deviations above its degrees of freedom
    (:meth:`MaximumLikelihood.misfit_sigma`).
 
-Cost: each iteration evaluates the model once at the trial point and its ``(x, y)`` Jacobian once at
-every accepted point, for the still-active spots only; both are float64 numpy arrays whatever the model's
-Dr.Jit precision. The iteration itself is :func:`estimator.lm.levenberg_marquardt` (shared with
-``gfit``); ``forward="shift"`` evaluates the model through :class:`estimator.forward.ShiftForward` (the
-prior's pupil field kept, only the shift re-evaluated).
+Cost: within one fit the prior is fixed and only the position, flux and background change, so the
+default fit-time model (``forward="grid"``, :class:`estimator.forward.GridForward`) computes each spot's
+intensity once on a fine grid (two matrix products per spot) and every later evaluation is a separable
+interpolation with its ``(x, y)`` Jacobian (two small products); its pixels lie within about 1e-6 of the
+peak of the spot model's. ``forward="shift"`` (:class:`estimator.forward.ShiftForward`: the pupil field
+kept, the shift re-evaluated exactly) and ``forward="full"`` (the spot model at every evaluation) are the
+references. Each iteration evaluates the model at the trial point (with the grid model, its Jacobian with
+it) for the still-active spots only, in float64 numpy arrays whatever the model's Dr.Jit precision;
+``batch_size`` spots are fitted together (memory about 100 kB a spot). The iteration itself is
+:func:`estimator.lm.levenberg_marquardt` (shared with ``gfit``). The defaults (``forward``, ``ltol``,
+``start``, ``batch_size``) come from ``scripts/bench_mle_speed.py`` (``docs/benchmarks/mle-speed.md``).
 """
 from __future__ import annotations
 
@@ -64,7 +72,7 @@ from estimator.base import (
     window_centre,
 )
 from estimator.bound import covariance_from_fisher
-from estimator.forward import FullForward, ShiftForward
+from estimator.forward import FullForward, GridForward, ShiftForward
 from estimator.lm import ABANDONED, MAX_ITER, LMSettings, levenberg_marquardt
 from simulator import validate
 from simulator.optics.forward import ForwardModel
@@ -75,7 +83,11 @@ __all__ = ["MaximumLikelihood", "MLEFit", "border_background", "without_signal",
 
 #: The fit-time forward models (``MaximumLikelihood.forward``): the spot model itself, or the pupil field
 #: of each spot's prior kept and only the shift re-evaluated (:class:`estimator.forward.ShiftForward`).
-FORWARD_MODELS = ("full", "shift")
+FORWARD_MODELS = ("full", "shift", "grid")
+#: Starting points (``MaximumLikelihood.start``): ``"model"`` takes the likelier of the model-corrected
+#: centroid (``"cog"``) and the template's cross-correlation peak (``"correlation"``); ``"atcog"`` and
+#: ``"windowed"`` start from that classic estimator's position (the window centre where it flags).
+START_POINTS = ("model", "cog", "correlation", "atcog", "windowed")
 
 
 def without_signal(data: np.ndarray) -> np.ndarray:
@@ -104,16 +116,26 @@ def _cog(weights: np.ndarray) -> np.ndarray:
 
 
 def _correlation_peak(data: np.ndarray, template: np.ndarray) -> np.ndarray:
-    """Integer shift ``(dx, dy)`` maximising the linear cross-correlation of ``data`` with ``template``."""
+    """Integer shift ``(dx, dy)``, each within half the window, maximising the linear cross-correlation of
+    ``data`` with ``template`` (both ``(B, H, W)``).
+
+    The transforms are ``H + H // 2`` by ``W + W // 2`` (rounded up to a fast length): enough that no shift
+    within half the window wraps around (a larger shift would put the template's centre outside the
+    window); float32, as only the argmax is used.
+    """
+    from scipy import fft
+
     b, h, w = data.shape
-    fd = np.fft.rfft2(data, s=(2 * h, 2 * w))
-    ft = np.fft.rfft2(template, s=(2 * h, 2 * w))
-    corr = np.fft.irfft2(fd * np.conj(ft), s=(2 * h, 2 * w)).reshape(b, -1)
-    k = np.argmax(corr, axis=1)
-    dy, dx = np.unravel_index(k, (2 * h, 2 * w))
-    dx = np.where(dx >= w, dx - 2 * w, dx)
-    dy = np.where(dy >= h, dy - 2 * h, dy)
-    return np.stack([dx, dy], axis=1).astype(np.float64)
+    size = (fft.next_fast_len(h + h // 2, real=True), fft.next_fast_len(w + w // 2, real=True))
+    workers = -1 if b >= 64 else 1           # threads pay off only for a batch
+    fd = fft.rfft2(data.astype(np.float32), s=size, workers=workers)
+    ft = fft.rfft2(template.astype(np.float32), s=size, workers=workers)
+    corr = fft.irfft2(fd * np.conj(ft), s=size, workers=workers)
+    sy, sx = np.fft.fftfreq(size[0], 1.0 / size[0]), np.fft.fftfreq(size[1], 1.0 / size[1])   # signed shifts
+    corr[:, np.abs(sy) > h // 2, :] = -np.inf
+    corr[:, :, np.abs(sx) > w // 2] = -np.inf
+    dy, dx = np.unravel_index(np.argmax(corr.reshape(b, -1), axis=1), size)
+    return np.stack([sx[dx], sy[dy]], axis=1).astype(np.float64)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -182,10 +204,14 @@ class MaximumLikelihood(Estimator):
         Convergence: an accepted position step below this, px.
     ltol : float
         Convergence: the Levenberg-Marquardt step predicts a log-likelihood gain ``grad . step`` below this
-        (1e-6 is a position change of ~1.4e-3 of the bound).
+        (a gain ``g`` is a remaining position change of about ``sqrt(2 g)`` of the bound: 1e-4 is 1.4e-2 of
+        it, which adds 1e-4 to the RMSE in quadrature; 1e-6 costs about one more iteration a spot).
     max_step_px : float
         Largest position step per iteration, px (the likelihood of an aberrated spot has side maxima a
         speckle apart; small steps keep the fit on the start's peak).
+    damping : float
+        Initial Levenberg-Marquardt damping ``lambda`` (> 0; divided by 3.3 on every accepted step, floored
+        at 1e-7, and multiplied by 10 on a rejected one).
     margin_px : float
         How far beyond the window's pixel area a position may go before the fit is abandoned, px.
     min_flux_sigma : float
@@ -209,12 +235,19 @@ class MaximumLikelihood(Estimator):
         deviations of its noise distribution) exceeds this. Noise alone stays below 5; a fit stuck on a
         wrong local maximum (a strongly aberrated spot mostly outside the window matched by one inside,
         seen at 8 to 600), a saturated spot or a model that is not the data's lies above. ``inf`` disables it.
-    forward : {"full", "shift"}
-        The fit-time forward model. ``"full"``: the spot model at every evaluation. ``"shift"``: each
-        spot's pupil field at its prior computed once per fit and only the shift re-evaluated, as two
-        batched matrix products with one kernel shared by all spots (:class:`estimator.forward.ShiftForward`;
-        the same pixels to ~1e-6 of the peak). Its trial positions skip the model's per-call aliasing
-        check (the priors are still checked at the window centre).
+    forward : {"grid", "shift", "full"}
+        The fit-time forward model. ``"grid"`` (default): each spot's intensity sampled once on a fine grid
+        and interpolated (:class:`estimator.forward.GridForward`; the spot model's pixels to about 1e-6 of
+        the peak). ``"shift"``: each spot's pupil field at its prior computed once per fit and only the
+        shift re-evaluated, as two batched matrix products with one kernel shared by all spots
+        (:class:`estimator.forward.ShiftForward`; the same pixels to ~1e-6 of the peak). ``"full"``: the
+        spot model at every evaluation. ``"grid"`` and ``"shift"`` skip the model's per-call aliasing
+        check at trial positions (the priors are still checked at the window centre).
+    start : str
+        The starting point, one of :data:`START_POINTS` (module notes); default ``"model"``.
+    batch_size : int
+        Spots fitted together (1 to 2**20): it bounds the memory of a call (about 100 kB a spot with the
+        grid model); the results do not depend on it.
     """
 
     needs: ClassVar[frozenset[str]] = frozenset({PRIORS, AZIMUTH, OPTICS, NOISE})
@@ -228,24 +261,29 @@ class MaximumLikelihood(Estimator):
     gain_e_per_adu: float = 1.0
     max_iter: int = 40
     xtol_px: float = 1e-5
-    ltol: float = 1e-6
+    ltol: float = 1e-4
     max_step_px: float = 1.0
+    damping: float = 1e-3
     margin_px: float = 2.0
     min_flux_sigma: float = 4.0
     alias_tolerance: float = 1e-4
     min_energy_fraction: float = 0.5
     max_misfit_sigma: float = 8.0
-    forward: str = "full"
+    forward: str = "grid"
+    start: str = "model"
+    batch_size: int = 256
 
     def __post_init__(self) -> None:
         validate.choice("forward", self.forward, FORWARD_MODELS)
+        validate.choice("start", self.start, START_POINTS)
         for name, low_open in (("read_noise_e", False), ("gain_e_per_adu", True), ("xtol_px", True), ("ltol", True),
-                               ("max_step_px", True), ("margin_px", False), ("min_flux_sigma", False),
+                               ("max_step_px", True), ("damping", True), ("margin_px", False), ("min_flux_sigma", False),
                                ("alias_tolerance", True), ("min_energy_fraction", False)):
             validate.number(name, getattr(self, name), 0.0, low_open=low_open)
         if self.max_misfit_sigma != math.inf:  # inf: no misfit check
             validate.number("max_misfit_sigma", self.max_misfit_sigma, 0.0, low_open=True)
         validate.integer("max_iter", self.max_iter, 1, 10_000)
+        validate.integer("batch_size", self.batch_size, 1, 1 << 20)
         from simulator.optics import Numerics, SpotModel
 
         numerics = self.numerics if self.numerics is not None else Numerics()
@@ -296,9 +334,19 @@ class MaximumLikelihood(Estimator):
         phi = validate_azimuth(azimuth_rad, windows.shape[0])
         b, h, w = windows.shape
         check_window_size(windows.shape, self.window)
-        data = windows * self.gain_e_per_adu
         seidel = np.zeros((b, 5)) if priors is None else np.asarray(priors, dtype=np.float64)
         self._check_priors(seidel, w, h, phi)
+        step = self.batch_size
+        parts = [self._fit_batch(windows[lo:lo + step], seidel[lo:lo + step], phi[lo:lo + step])
+                 for lo in range(0, b, step)] or [self._fit_batch(windows, seidel, phi)]
+        if len(parts) == 1:
+            return parts[0]
+        return MLEFit(*(np.concatenate([getattr(f, k.name) for f in parts]) for k in dataclasses.fields(MLEFit)))
+
+    def _fit_batch(self, windows: np.ndarray, seidel: np.ndarray, phi: np.ndarray) -> MLEFit:
+        """:meth:`fit` of checked inputs, all at once (``batch_size`` spots at most)."""
+        b, h, w = windows.shape
+        data = windows * self.gain_e_per_adu
         empty = without_signal(data)
         if empty.any():
             return self._fit_around_empty(windows, seidel, phi, empty)
@@ -315,7 +363,7 @@ class MaximumLikelihood(Estimator):
             return np.all(np.isfinite(trial), axis=1) & np.all((trial[:, :2] >= lo) & (trial[:, :2] <= hi), axis=1)
 
         settings = LMSettings(max_iter=self.max_iter, step_tol=self.xtol_px, step_tol_on_accept=True,
-                              gain_tol=self.ltol, lam_min=1e-7, lam_max=1e10)
+                              gain_tol=self.ltol, lam0=self.damping, lam_min=1e-7, lam_max=1e10)
         result = levenberg_marquardt(problem, theta0, -loglik, settings, valid=valid)
         theta, loglik, iterations = result.theta, -result.cost, result.iterations
         intensity, grad_xy, need_jac = problem.intensity, problem.grad_xy, problem.need_jac
@@ -332,15 +380,14 @@ class MaximumLikelihood(Estimator):
             intensity[f] = forward.value(f, theta[f, :2])
             grad_xy[f] = forward.jacobian(f, theta[f, :2])
             loglik[f] = self._loglik(theta[f], intensity[f], counts[f], s2)
-        deriv = self._derivatives(theta, intensity, grad_xy).reshape(b, 4, -1)
-        v = self._variance(theta, intensity, s2).reshape(b, 1, -1)
-        cov = covariance_from_fisher(np.einsum("bik,bjk->bij", deriv / v, deriv))
+        v = self._variance(theta, intensity, s2)
+        cov = covariance_from_fisher(_fisher(self._derivatives(theta, intensity, grad_xy), v))
         sigma_flux = np.sqrt(cov[:, 2, 2])
         weak = ~(theta[:, 2] >= self.min_flux_sigma * sigma_flux)
         flags[weak] |= np.uint8(Flag.NO_SIGNAL)
         # The fitted spot's energy fraction inside the window (the model sums to 1 over the whole plane).
         flags[~(intensity.sum(axis=(1, 2)) >= self.min_energy_fraction)] |= np.uint8(Flag.TRUNCATED)
-        flags[~(self.misfit_sigma(counts, v.reshape(b, h, w)) <= self.max_misfit_sigma)] |= np.uint8(Flag.MISFIT)
+        flags[~(self.misfit_sigma(counts, v) <= self.max_misfit_sigma)] |= np.uint8(Flag.MISFIT)
         return MLEFit(theta, cov, theta0, loglik, iterations, flags)
 
     @staticmethod
@@ -369,7 +416,7 @@ class MaximumLikelihood(Estimator):
         iterations, flags = np.zeros(b, dtype=np.int64), np.full(b, np.uint8(Flag.NO_SIGNAL))
         keep = ~empty
         if keep.any():
-            inner = self.fit(windows[keep], seidel[keep], azimuth_rad=azimuth_rad[keep])
+            inner = self._fit_batch(windows[keep], seidel[keep], azimuth_rad[keep])
             theta[keep], cov[keep], start[keep] = inner.theta, inner.covariance, inner.start
             loglik[keep], iterations[keep], flags[keep] = inner.log_likelihood, inner.iterations, inner.flags
         return MLEFit(theta, cov, start, loglik, iterations, flags)
@@ -388,9 +435,13 @@ class MaximumLikelihood(Estimator):
         """The fit-time forward model of ``B`` spots at their fixed priors (``forward``)."""
         if self.forward == "shift":
             return ShiftForward(self._model, seidel, azimuth_rad)
+        if self.forward == "grid":
+            return GridForward(self._model, seidel, azimuth_rad)
         return FullForward(self._model, seidel, azimuth_rad)
 
     def _start(self, data: np.ndarray, counts: np.ndarray, forward: Any):
+        """The starting point of every spot (``start``, module notes) with its model intensity and
+        log-likelihood: of several candidates, the one with the highest likelihood."""
         b, h, w = data.shape
         everyone = np.arange(b)
         centre = np.array([(w - 1) / 2.0, (h - 1) / 2.0])
@@ -398,36 +449,47 @@ class MaximumLikelihood(Estimator):
         energy = template.sum(axis=(1, 2))
         bkg = border_background(data)
         excess = data - bkg[:, None, None]
-        positive = np.maximum(excess, 0.0)
-        offset = _cog(template) - centre
-        cand_cog = _cog(positive) - offset
-        cand_corr = centre + _correlation_peak(excess, template)
-        candidates = np.clip(np.concatenate([cand_cog, cand_corr]), [0.0, 0.0], [w - 1.0, h - 1.0])
+        candidates = []
+        if self.start in ("model", "cog"):
+            candidates.append(_cog(np.maximum(excess, 0.0)) - (_cog(template) - centre))
+        if self.start in ("model", "correlation"):
+            candidates.append(centre + _correlation_peak(excess, template))
+        if self.start in ("atcog", "windowed"):
+            from estimator import get
+
+            est = get(self.start).estimate(data)
+            candidates.append(np.where((est.flags == 0)[:, None], est.xy, centre))
+        k = len(candidates)
+        positions = np.clip(np.concatenate(candidates), [0.0, 0.0], [w - 1.0, h - 1.0])
         # Floor: one standard deviation of the window sum, so a faint or absent spot starts positive.
         flux = np.maximum(excess.sum(axis=(1, 2)), np.sqrt(bkg.clip(0.0) + self.read_noise_e ** 2 + 1.0) * h)
         flux = flux / np.maximum(energy, 1e-3)
         bkg = np.maximum(bkg, self._background_floor(self.read_noise_e ** 2))
-        theta = np.concatenate([candidates, np.tile(np.stack([flux, bkg], axis=1), (2, 1))], axis=1)
-        intensity = forward.value(np.concatenate([everyone, everyone]), candidates)
-        loglik = self._loglik(theta, intensity, np.concatenate([counts, counts]), self.read_noise_e ** 2)
-        second = loglik[b:] > loglik[:b]
-        pick = np.where(second, np.arange(b, 2 * b), np.arange(b))
+        theta = np.concatenate([positions, np.tile(np.stack([flux, bkg], axis=1), (k, 1))], axis=1)
+        intensity = forward.value(np.tile(everyone, k), positions)
+        loglik = self._loglik(theta, intensity, np.tile(counts, (k, 1, 1)), self.read_noise_e ** 2)
+        pick = everyone + b * np.argmax(loglik.reshape(k, b), axis=0)   # the first of equals, as before
         return theta[pick], intensity[pick], loglik[pick]
 
     @staticmethod
     def _derivatives(theta: np.ndarray, intensity: np.ndarray, grad_xy: np.ndarray) -> np.ndarray:
-        """``(B, 4, H, W)`` d mu / d (x, y, flux, background)."""
-        return np.concatenate([theta[:, 2, None, None, None] * grad_xy, intensity[:, None],
-                               np.ones_like(intensity)[:, None]], axis=1)
+        """``(B, 4, H * W)`` d mu / d (x, y, flux, background)."""
+        b = intensity.shape[0]
+        out = np.empty((b, 4, intensity[0].size))
+        np.multiply(theta[:, 2, None, None], grad_xy.reshape(b, 2, -1), out=out[:, :2])
+        out[:, 2] = intensity.reshape(b, -1)
+        out[:, 3] = 1.0
+        return out
 
     @staticmethod
     def _variance(theta: np.ndarray, intensity: np.ndarray, s2: float) -> np.ndarray:
-        mu = theta[:, 2, None, None] * intensity + theta[:, 3, None, None]
-        return np.maximum(mu + s2, 1e-12)
+        v = theta[:, 2, None, None] * intensity
+        v += (theta[:, 3] + s2)[:, None, None]
+        return np.maximum(v, 1e-12, out=v)
 
     def _loglik(self, theta: np.ndarray, intensity: np.ndarray, counts: np.ndarray, s2: float) -> np.ndarray:
         v = self._variance(theta, intensity, s2)
-        return (counts * np.log(v) - v).sum(axis=(1, 2))
+        return np.einsum("bij,bij->b", counts, np.log(v)) - v.sum(axis=(1, 2))
 
     def _bounded(self, theta: np.ndarray, step: np.ndarray, s2: float) -> np.ndarray:
         pos = np.abs(step[:, :2]).max(axis=1)
@@ -455,6 +517,7 @@ class _LikelihoodProblem:
         self.intensity = intensity
         self.grad_xy = np.zeros((b, 2, h, w))
         self.need_jac = np.ones(b, dtype=bool)
+        self.combined = hasattr(forward, "stacked")
 
     def normal(self, a: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         stale = self.need_jac[a]
@@ -465,20 +528,30 @@ class _LikelihoodProblem:
         fit = self.fit
         deriv = fit._derivatives(theta, self.intensity[a], self.grad_xy[a])
         v = fit._variance(theta, self.intensity[a], self.s2)
-        resid = (self.counts[a] / v - 1.0).reshape(a.size, -1)
-        flat = deriv.reshape(a.size, 4, -1)
-        grad = np.einsum("bik,bk->bi", flat, resid)
-        fisher = np.einsum("bik,bjk->bij", flat / v.reshape(a.size, 1, -1), flat)
-        return fisher, grad
+        resid = (self.counts[a] / v - 1.0).reshape(a.size, -1, 1)
+        return _fisher(deriv, v), (deriv @ resid)[:, :, 0]
 
     def propose(self, a: np.ndarray, theta: np.ndarray, step: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         trial = self.fit._bounded(theta, step, self.s2)
         return trial, np.abs(trial[:, :2] - theta[:, :2]).max(axis=1)
 
     def cost(self, a: np.ndarray, trial: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        i_trial = self.forward.value(a, trial[:, :2])
-        return -self.fit._loglik(trial, i_trial, self.counts[a], self.s2), i_trial
+        if self.combined:   # the Jacobian comes almost free with the value: kept with it as the state
+            state = self.forward.stacked(a, trial[:, :2])
+            i_trial = state[:, 0]
+        else:
+            i_trial = state = self.forward.value(a, trial[:, :2])
+        return -self.fit._loglik(trial, i_trial, self.counts[a], self.s2), state
 
-    def accept(self, acc: np.ndarray, intensity: np.ndarray) -> None:
-        self.intensity[acc] = intensity
-        self.need_jac[acc] = True
+    def accept(self, acc: np.ndarray, state: np.ndarray) -> None:
+        if self.combined:
+            self.intensity[acc], self.grad_xy[acc] = state[:, 0], state[:, 1:]
+            self.need_jac[acc] = False
+        else:
+            self.intensity[acc] = state
+            self.need_jac[acc] = True
+
+
+def _fisher(deriv: np.ndarray, variance: np.ndarray) -> np.ndarray:
+    """``(B, 4, 4)`` Fisher matrices ``sum_k d_i d_j / v_k`` of derivatives ``(B, 4, K)`` and variances ``(B, ...)``."""
+    return (deriv / variance.reshape(deriv.shape[0], 1, -1)) @ deriv.transpose(0, 2, 1)

@@ -4,17 +4,19 @@
 Spots of the data set's range (Seidel uniform in +-4 pi, random azimuth, p = 1.5, w0/R = 0.4, 32 x 32,
 2 e- background, 3 e- read noise, SNR uniform in 5 to 30 dB, positions within 5 px of the window centre)
 rendered with the default spot model (N = 96, float32) and Poisson plus read noise. Each configuration
-fits the same windows with the exact prior in one process (timed on the second of two identical calls,
-after Dr.Jit has compiled for that batch size); per configuration: batched fits per second,
-RMSE / CRLB per SNR bin (the bound at the truth), coverage of the 1-sigma interval per axis, mean
-iterations, the start's RMSE, flags. Configurations vary the stopping (``max_iter``, ``ltol``,
-``xtol_px``), the forward model (``forward``), the pupil samples of the fit's model and its Dr.Jit
-precision. The peer is ``scipy.optimize.least_squares`` (MINPACK ``lm``, analytic Jacobian) of the
-pixel-integrated elliptical Gaussian of ``estimator.gfit``, one window per call, from the
-adaptive-threshold centroid start, with the sigma of ``estimator.gfit``.
+fits the same windows with the exact prior in one process (the fastest of three timed calls after a
+warm-up, since Dr.Jit compiles per batch size); per configuration: batched fits per second and their
+ratio to the peer's in the same run, RMSE / CRLB per SNR bin (the bound at the truth), coverage of the
+1-sigma interval per axis overall and per bin, mean iterations, the start's RMSE, flags. Configurations
+vary the stopping (``max_iter``, ``ltol``, ``xtol_px``), the start point (``start``), the damping, the
+forward model (``forward``), the pupil samples, sub-pixel rule and Dr.Jit precision of the fit's model and
+the batch size; the default's single-window latency is timed too. The peer is
+``scipy.optimize.least_squares`` (MINPACK ``lm``, analytic Jacobian) of the pixel-integrated elliptical
+Gaussian of ``estimator.gfit``, one window per call, from the adaptive-threshold centroid start, with the
+sigma of ``estimator.gfit``.
 
-    python scripts/bench_mle_speed.py [--n 600] [--seed 0] [--out docs/benchmarks/mle-speed]
-        [--configs default,shift,...] [--peer-n 300]
+    python scripts/bench_mle_speed.py [--n 1500] [--seed 0] [--out docs/benchmarks/mle-speed]
+        [--configs default,shift,...] [--peer-n 500] [--single-n 100]
 
 Writes ``OUT.json``, ``OUT.md`` and ``OUT.png``; the machine record (CPU, cores, load average before and
 after) goes into the JSON and the table's header, since every rate depends on what else runs.
@@ -44,16 +46,26 @@ BACKGROUND, READ_NOISE = 2.0, 3.0
 
 CONFIGS = {
     "default": {},
+    "full model ltol 1e-6": {"forward": "full", "ltol": 1e-6},
+    "full model": {"forward": "full"},
     "shift": {"forward": "shift"},
-    "shift ltol 1e-4": {"forward": "shift", "ltol": 1e-4},
-    "shift max_iter 5": {"forward": "shift", "max_iter": 5},
-    "max_iter 3": {"max_iter": 3},
-    "ltol 1e-4": {"ltol": 1e-4},
+    "ltol 1e-6": {"ltol": 1e-6},
+    "ltol 1e-3": {"ltol": 1e-3},
+    "max_iter 2": {"max_iter": 2},
+    "max_iter 4": {"max_iter": 4},
     "xtol 1e-3": {"xtol_px": 1e-3},
+    "start cog": {"start": "cog"},
+    "start correlation": {"start": "correlation"},
+    "start atcog": {"start": "atcog"},
+    "start windowed": {"start": "windowed"},
+    "damping 1e-1": {"damping": 1e-1},
+    "damping 1e-6": {"damping": 1e-6},
     "N 64": {"numerics": Numerics(pupil_samples=64)},
     "N 128": {"numerics": Numerics(pupil_samples=128)},
+    "midpoint q 3": {"numerics": Numerics(subpixel=3, subpixel_rule="midpoint")},
     "float64": {"numerics": Numerics(dtype="float64")},
-    "shift float64": {"forward": "shift", "numerics": Numerics(dtype="float64")},
+    "batch 64": {"batch_size": 64},
+    "batch 1024": {"batch_size": 1024},
 }
 
 
@@ -83,8 +95,10 @@ def summarise(xy: np.ndarray, sigma_xy: np.ndarray, flags: np.ndarray, spots: di
             continue
         rmse = float(np.sqrt((err[sel] ** 2).sum(axis=1).mean()))
         bound = float(np.sqrt((spots["sigma_r"][sel] ** 2).mean()))
+        zb = np.abs(err[sel]) / sigma_xy[sel]
         rows.append({"snr_db": [lo, hi], "n": int(sel.sum()), "rmse_px": rmse, "crlb_px": bound,
-                     "ratio": rmse / bound, "se": 1.0 / math.sqrt(2 * sel.sum())})
+                     "ratio": rmse / bound, "se": 1.0 / math.sqrt(2 * sel.sum()),
+                     "coverage_1sigma": float((zb <= 1.0).mean())})
     z = np.abs(err[ok]) / sigma_xy[ok]
     return {"fits_per_s": len(xy) / seconds, "seconds": seconds, "n": len(xy), "unflagged": int(ok.sum()),
             "flag_counts": {str(int(v)): int(c) for v, c in zip(*np.unique(flags, return_counts=True))},
@@ -92,19 +106,41 @@ def summarise(xy: np.ndarray, sigma_xy: np.ndarray, flags: np.ndarray, spots: di
             "worst_ratio": max((r["ratio"] for r in rows if r["n"]), default=None), "by_snr_bin": rows}
 
 
-def run_mle(options: dict, spots: dict) -> dict:
+def run_mle(options: dict, spots: dict, repeats: int = 3) -> dict:
+    """One configuration on every spot: the fastest of ``repeats`` timed calls after a warm-up (Dr.Jit
+    compiles per batch size), or the reason it cannot fit these spots."""
     est = MaximumLikelihood(**options)
     w, s, a = spots["windows"], spots["seidel"], spots["azimuth"]
-    est.fit(w, s, azimuth_rad=a)  # warm-up on the same batch: Dr.Jit compiles per batch size
-    with Timer() as clock:
-        fit = est.fit(w, s, azimuth_rad=a)
-    seconds = clock.wall_s
+    try:
+        est.fit(w, s, azimuth_rad=a)
+    except ValueError as err:        # e.g. a pupil grid too coarse for the priors
+        return {"error": str(err).split(":")[0] + ": " + str(err).split(":")[1][:80], "n": len(w)}
+    seconds = math.inf
+    for _ in range(repeats):
+        with Timer() as clock:
+            fit = est.fit(w, s, azimuth_rad=a)
+        seconds = min(seconds, clock.wall_s)
     sigma = np.sqrt(np.stack([fit.covariance[:, 0, 0], fit.covariance[:, 1, 1]], axis=1))
     out = summarise(fit.theta[:, :2], sigma, fit.flags, spots, seconds)
     out["mean_iterations"] = float(fit.iterations.mean())
     out["start_rmse_px"] = float(np.sqrt(((fit.start[:, :2] - spots["truth"]) ** 2).sum(axis=1).mean()))
     out["pupil_samples"] = est.model.pupil_samples
     return out
+
+
+def single_spot_latency(spots: dict, n: int) -> dict:
+    """The default fit called with one window at a time (after a warm-up): median and 90th percentile of
+    the wall time per call, ms."""
+    est = MaximumLikelihood()
+    w, s, a = spots["windows"], spots["seidel"], spots["azimuth"]
+    est.fit(w[:1], s[:1], azimuth_rad=a[:1])
+    times = []
+    for k in range(min(n, len(w))):
+        with Timer() as clock:
+            est.fit(w[k:k + 1], s[k:k + 1], azimuth_rad=a[k:k + 1])
+        times.append(clock.wall_s * 1e3)
+    return {"n": len(times), "median_ms": float(np.median(times)), "p90_ms": float(np.percentile(times, 90)),
+            "fits_per_s": float(1e3 / np.median(times))}
 
 
 def gaussian_peer(windows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
@@ -163,23 +199,40 @@ def run_peer(spots: dict, n_peer: int) -> dict:
     return out
 
 
+PEER = "scipy least_squares Gaussian"
+
+
 def format_markdown(report: dict) -> str:
     m = report["machine"]
+    peer = report["configs"].get(PEER, {}).get("fits_per_s")
     lines = [f"# MLE accuracy versus time ({report['n']} spots, seed {report['seed']})", "",
              f"Machine: {m.get('cpu_model')}, {m.get('cores')} cores, load average before "
-             f"{report['load_before']} and after {report['load_after']} (rates depend on the load).", "",
-             "| configuration | fits/s | mean iter | start RMSE px | worst RMSE/CRLB | coverage 1 sigma | unflagged |",
-             "|---|---|---|---|---|---|---|"]
+             f"{report['load_before']} and after {report['load_after']} (rates depend on the load; the ratio "
+             "to the peer is measured in the same run).", "",
+             f"Command: `{report['command']}`", "",
+             "| configuration | fits/s | x peer | mean iter | start RMSE px | worst RMSE/CRLB | coverage 1 sigma | unflagged |",
+             "|---|---|---|---|---|---|---|---|"]
     for name, r in report["configs"].items():
-        lines.append(f"| {name} | {r['fits_per_s']:.1f} | {r.get('mean_iterations', float('nan')):.2f} | "
+        if "error" in r:
+            lines.append(f"| {name} | - | - | - | - | {r['error']} | - | - |")
+            continue
+        ratio = f"{r['fits_per_s'] / peer:.2f}" if peer else "-"
+        lines.append(f"| {name} | {r['fits_per_s']:.1f} | {ratio} | {r.get('mean_iterations', float('nan')):.2f} | "
                      f"{r.get('start_rmse_px', float('nan')):.3f} | {r['worst_ratio'] or float('nan'):.3f} | "
                      f"{r['coverage_1sigma'] or float('nan'):.3f} | {r['unflagged']}/{r['n']} |")
-    lines += ["", "RMSE / CRLB per SNR bin (dB):", "",
-              "| configuration | " + " | ".join(f"{lo}-{hi}" for lo, hi in BINS) + " |",
-              "|---|" + "---|" * len(BINS)]
+    lat = report.get("single_spot")
+    if lat:
+        lines += ["", f"Single-spot latency of the default (one window per call, {lat['n']} calls): median "
+                  f"{lat['median_ms']:.2f} ms, 90th percentile {lat['p90_ms']:.2f} ms ({lat['fits_per_s']:.0f} fits/s)."]
+    lines += ["", "RMSE / CRLB per SNR bin (dB; the bound at the truth, unflagged spots):", "",
+              "| configuration | " + " | ".join(f"{lo}-{hi}" for lo, hi in BINS) + " | coverage per bin |",
+              "|---|" + "---|" * (len(BINS) + 1)]
     for name, r in report["configs"].items():
+        if "error" in r:
+            continue
         cells = [f"{b['ratio']:.3f}" if b["n"] else "-" for b in r["by_snr_bin"]]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        cover = " / ".join(f"{b['coverage_1sigma']:.3f}" for b in r["by_snr_bin"] if b.get("coverage_1sigma") is not None)
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {cover or '-'} |")
     lines.append("")
     return "\n".join(lines)
 
@@ -191,28 +244,49 @@ def plot(report: dict):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4.5))
-    for name, r in report["configs"].items():
-        if r["worst_ratio"] is None:
-            continue
-        ax.scatter(1e3 / r["fits_per_s"], r["worst_ratio"], label=name)
+    fig, ax = plt.subplots(figsize=(8, 5))
+    markers = "osD^v<>ph*X"
+    for k, (name, r) in enumerate(report["configs"].items()):
+        if "error" in r or r["worst_ratio"] is None or r["worst_ratio"] > 3 or r["unflagged"] < 0.9 * r["n"]:
+            continue                  # the peer's ratio is off the scale; most spots flagged: no RMSE to show
+        ax.scatter(1e3 / r["fits_per_s"], r["worst_ratio"], label=name, marker=markers[k % len(markers)])
     ax.axhline(1.05, color="grey", lw=0.8, ls="--")
+    peer = report["configs"].get(PEER)
+    if peer:
+        ax.axvline(1e3 / peer["fits_per_s"], color="grey", lw=0.8, ls=":")
+        ax.text(1e3 / peer["fits_per_s"], ax.get_ylim()[1], " peer (scipy Gaussian fit)", fontsize=7, va="top")
     ax.set_xscale("log")
-    ax.set_xlabel("ms per fit (batched; peer: per window)")
+    ax.set_ylim(0.95, 1.15)
+    ax.set_xlabel("ms per fit (batched)")
     ax.set_ylabel("worst RMSE / CRLB over SNR bins")
-    ax.legend(fontsize=7)
+    ax.set_title("mle configurations on the data set's spots")
+    ax.legend(fontsize=6, ncol=2)
     fig.tight_layout()
     return fig
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--n", type=int, default=600)
+    ap.add_argument("--n", type=int, default=1500)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks" / "mle-speed"))
     ap.add_argument("--configs", default=",".join(CONFIGS), help="comma-separated names of " + ", ".join(CONFIGS))
-    ap.add_argument("--peer-n", type=int, default=300, help="windows for the scipy peer (0: none)")
+    ap.add_argument("--peer-n", type=int, default=500, help="windows for the scipy peer (0: none)")
+    ap.add_argument("--single-n", type=int, default=100, help="single-window calls for the latency (0: none)")
+    ap.add_argument("--from-json", metavar="JSON", help="rewrite OUT.md and OUT.png from this report; no fits")
     args = ap.parse_args(argv)
+    out = Path(args.out).with_suffix("")
+    if args.from_json:
+        import json
+
+        try:
+            report = json.loads(Path(args.from_json).read_text())
+        except (OSError, ValueError) as err:
+            print(f"--from-json {args.from_json}: cannot read the report: {err}", file=sys.stderr)
+            return 2
+        write_report(out.parent, out.name, report, format_markdown(report), figures={f"{out.name}.png": plot(report)},
+                     indent=1, default=str)
+        return 0
     names = [c for c in args.configs.split(",") if c]
     unknown = [c for c in names if c not in CONFIGS]
     if unknown:
@@ -220,14 +294,16 @@ def main(argv: list[str] | None = None) -> int:
     machine = machine_record(libraries=("drjit", "torch"))
     spots = make_spots(args.n, args.seed)
     report = {"n": args.n, "seed": args.seed, "machine": machine, "load_before": machine["load_average_1_5_15"],
+              "command": " ".join(["python scripts/bench_mle_speed.py"] + list(argv if argv is not None else sys.argv[1:])),
               "configs": {}}
     for name in names:
         report["configs"][name] = run_mle(CONFIGS[name], spots)
-        print(f"{name}: {report['configs'][name]['fits_per_s']:.1f} fits/s", flush=True)
+        print(f"{name}: {report['configs'][name].get('fits_per_s', 0.0):.1f} fits/s", flush=True)
     if args.peer_n > 0:
-        report["configs"]["scipy least_squares Gaussian"] = run_peer(spots, min(args.peer_n, args.n))
+        report["configs"][PEER] = run_peer(spots, min(args.peer_n, args.n))
+    if args.single_n > 0:
+        report["single_spot"] = single_spot_latency(spots, args.single_n)
     report["load_after"] = load_average()
-    out = Path(args.out).with_suffix("")
     write_report(out.parent, out.name, report, format_markdown(report), figures={f"{out.name}.png": plot(report)},
                  indent=1, default=str)
     print(format_markdown(report))

@@ -214,6 +214,10 @@ def phase_gradient(grid: PupilGrid, coeffs: np.ndarray) -> tuple[np.ndarray, np.
     return du, dv
 
 
+#: Batches of at most this many spots are checked with numpy rather than Dr.Jit (:class:`AliasCheck`).
+SMALL_BATCH = 16
+
+
 class AliasCheck:
     """Pre-computed form of :func:`alias_energy_fraction` for repeated calls on one grid.
 
@@ -250,10 +254,12 @@ class AliasCheck:
         lower = [window - 0.5 - centres[:, a] - period + margin for a in (0, 1)]
         upper = [-0.5 - centres[:, a] + period - margin for a in (0, 1)]
         scale = p / np.pi
-        if self._tensor is None:
+        if self._tensor is None or coeffs.shape[0] <= SMALL_BATCH:
+            # numpy for a few spots (a Dr.Jit launch costs more than the check), in the tensor's precision.
+            dt = np.float64 if self._tensor is None else self._dt
             bad = np.zeros((coeffs.shape[0], self._energy.size), dtype=bool)
             for a in (0, 1):
-                x_l = scale * (coeffs @ self._grad[a])
+                x_l = (coeffs * scale).astype(dt) @ self._grad[a].astype(dt)
                 bad |= (x_l <= lower[a][:, None]) | (x_l >= upper[a][:, None])
             return bad.astype(np.float64) @ self._energy
         dr, T, dt = self._dr, self._tensor, self._dt

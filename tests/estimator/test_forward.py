@@ -1,5 +1,6 @@
-"""The fit-time forward model that keeps each spot's pupil field and re-evaluates only the shift
-(``estimator.forward.ShiftForward``, ``MaximumLikelihood(forward="shift")``)."""
+"""The fit-time forward models: each spot's pupil field kept and only the shift re-evaluated
+(``estimator.forward.ShiftForward``, ``MaximumLikelihood(forward="shift")``), and each spot's intensity
+sampled once on a fine grid and interpolated (``estimator.forward.GridForward``, the default)."""
 from __future__ import annotations
 
 import math
@@ -10,7 +11,7 @@ from stat_checks import check_mean, check_sd
 
 from estimator import Flag
 from estimator.bound import crlb
-from estimator.forward import FullForward, ShiftForward
+from estimator.forward import FullForward, GridForward, ShiftForward, grid_oversampling
 from estimator.mle import MaximumLikelihood
 from simulator.optics import Numerics, SpotModel
 
@@ -83,3 +84,105 @@ def test_mle_with_the_shift_forward_reaches_the_bound():
 def test_forward_option_is_checked():
     with pytest.raises(ValueError, match="forward"):
         MaximumLikelihood(forward="fourier")
+
+
+@pytest.mark.parametrize("dtype", ["float32", "float64"])
+def test_grid_forward_equals_the_spot_model_over_the_data_set_range(dtype):
+    """The data set's optics, Seidel uniform in +-4 pi, random azimuths, positions within 6 px of the
+    centre (some beyond the grid's reach, so those grids are rebuilt) and up to 2 px beyond the window:
+    the pixels within 1e-5 of the spot's peak of the spot model's (measured 8e-7), the centroid within 1e-5 px
+    (the issue's bound is 1e-4 px and 1e-3 of the peak), the (x, y) Jacobian within 1e-4 of its largest
+    value (measured 4e-6); ``stacked`` is the value and the Jacobian in one array."""
+    rng = np.random.default_rng(21)
+    b = 16
+    model = SpotModel(1.5, 0.4, numerics=Numerics(dtype=dtype, alias_tolerance=1e-4))
+    seidel = rng.uniform(-FOUR_PI, FOUR_PI, (b, 5))
+    azimuth = rng.uniform(-math.pi, math.pi, b)
+    xy = 15.5 + rng.uniform(-6.0, 6.0, (b, 2))
+    xy[:3] = rng.uniform(-2.5, 33.5, (3, 2))
+    idx = np.arange(b)
+    full, grid = FullForward(model, seidel, azimuth), GridForward(model, seidel, azimuth)
+    assert grid.r == grid_oversampling(model) == 2
+    centred = np.full((b, 2), 15.5)
+    grid.value(idx, centred)
+    got, ref = grid.value(idx, xy), full.value(idx, xy)
+    assert grid.builds > b                      # some positions lay beyond the first grids' reach
+    peak = full.value(idx, centred).max(axis=(1, 2))   # the spot's own peak (some lie mostly outside)
+    assert np.all(np.abs(got - ref).max(axis=(1, 2)) <= 1e-5 * peak)
+    assert np.abs(_cog(got[3:]) - _cog(ref[3:])).max() < 1e-5
+    jac_ref = full.jacobian(idx, xy)
+    both = grid.stacked(idx, xy)
+    scale = np.abs(jac_ref).max(axis=(2, 3), keepdims=True)
+    assert np.all(np.abs(both[:, 1:] - jac_ref) <= 1e-4 * scale)
+    np.testing.assert_array_equal(both[:, 0], grid.value(idx, xy))
+    np.testing.assert_array_equal(both[:, 1:], grid.jacobian(idx, xy))
+
+
+@pytest.mark.parametrize("optics", [(1.0, 0.5, True, 24), (0.8, 0.4, False, 32), (3.0, 0.6, False, 16)])
+def test_grid_forward_follows_other_optics(optics):
+    """A hard stop, an undersampled spot (p = 0.8: 4 samples per pixel chosen) and a wide one in a small
+    window: the same pixels as the spot model to 1e-5 of the peak."""
+    p, a, stop, window = optics
+    rng = np.random.default_rng(5)
+    b = 6
+    model = SpotModel(p, a, window=window, stop=stop, numerics=Numerics(pupil_samples=128, alias_tolerance=1e-4))
+    seidel = rng.uniform(-1.5, 1.5, (b, 5))
+    azimuth = rng.uniform(-math.pi, math.pi, b)
+    xy = (window - 1) / 2 + rng.uniform(-2.0, 2.0, (b, 2))
+    idx = np.arange(b)
+    got = GridForward(model, seidel, azimuth).value(idx, xy)
+    ref = FullForward(model, seidel, azimuth).value(idx, xy)
+    assert np.all(np.abs(got - ref).max(axis=(1, 2)) <= 1e-5 * ref.max(axis=(1, 2)))
+    if p < 1:
+        assert grid_oversampling(model) >= 3
+
+
+def test_grid_forward_serves_one_spot_at_two_positions_in_one_call():
+    """A spot named twice in one call (the fit's two start candidates) gets each position's pixels, even
+    when they lie farther apart than one grid's reach."""
+    model = SpotModel(1.5, 0.4)
+    seidel = np.array([[1.0, -2.0, 0.5, 1.5, 0.3], [0.0, 1.0, 0.0, 0.0, 0.0]])
+    azimuth = np.zeros(2)
+    idx = np.array([0, 1, 0])
+    xy = np.array([[9.0, 10.5], [15.5, 15.5], [22.3, 20.0]])
+    got = GridForward(model, seidel, azimuth).value(idx, xy)
+    ref = FullForward(model, seidel, azimuth).value(idx, xy)
+    assert np.all(np.abs(got - ref).max(axis=(1, 2)) <= 1e-5 * ref.max(axis=(1, 2)))
+
+
+def test_mle_forward_models_give_the_same_fits():
+    """The default grid forward model and the full spot model fit the same noisy windows to the same
+    positions, within 2e-2 of the bound (the default stops once the predicted gain of the likelihood is below
+    1e-4, the full-model reference at 1e-9), with the same bound to 1e-3 (their pixels agree to 1e-6 of
+    the peak)."""
+    rng = np.random.default_rng(8)
+    n = 12
+    seidel = rng.uniform(-2.0, 2.0, (n, 5))
+    truth = 15.5 + rng.uniform(-2.0, 2.0, (n, 2))
+    grid = MaximumLikelihood()
+    assert grid.forward == "grid"
+    image = grid.model(seidel, truth)
+    windows = rng.poisson(3e4 * image + 2.0) + rng.normal(0.0, 3.0, image.shape)
+    fast = grid.fit(windows, seidel)
+    full = MaximumLikelihood(forward="full", ltol=1e-9).fit(windows, seidel)
+    sigma = np.sqrt(np.stack([full.covariance[:, 0, 0], full.covariance[:, 1, 1]], axis=1))
+    assert np.all(fast.flags == full.flags)
+    assert np.all(np.abs(fast.theta[:, :2] - full.theta[:, :2]) < 2e-2 * sigma)
+    diag = np.arange(4)
+    np.testing.assert_allclose(fast.covariance[:, diag, diag], full.covariance[:, diag, diag], rtol=1e-3)
+
+
+def test_mle_fits_a_batch_in_chunks_like_at_once():
+    """``batch_size`` only bounds memory: a batch fitted in chunks of 3 equals one fitted at once."""
+    rng = np.random.default_rng(9)
+    n = 8
+    seidel = rng.uniform(-1.0, 1.0, (n, 5))
+    truth = 15.5 + rng.uniform(-1.0, 1.0, (n, 2))
+    one = MaximumLikelihood(batch_size=n)
+    image = one.model(seidel, truth)
+    windows = rng.poisson(5e3 * image + 2.0) + rng.normal(0.0, 3.0, image.shape)
+    windows[2] = 0.0                           # an empty window among them: flagged, not fitted
+    a, b = one.fit(windows, seidel), MaximumLikelihood(batch_size=3).fit(windows, seidel)
+    for field in ("theta", "covariance", "start", "iterations", "flags"):
+        np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=1e-9, atol=1e-12)
+    assert a.flags[2] & int(Flag.NO_SIGNAL)

@@ -2,6 +2,7 @@
 and hard cases, and the evaluation against the bound on a small generated data set."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -45,7 +46,8 @@ def test_mle_recovers_noiseless_aberrated_spots_exactly(mle):
     result = mle.estimate(clean, seidel)
     np.testing.assert_allclose(result.xy, truth, rtol=0, atol=1e-4)
     assert not result.flags.any()
-    fit = mle.fit(clean, seidel)
+    # Converged tighter than the default (ltol 1e-4 leaves the flux 1.4e-2 of its bound away, ~3e-5 here).
+    fit = dataclasses.replace(mle, ltol=1e-9).fit(clean, seidel)
     np.testing.assert_allclose(fit.theta[:, 2], flux, rtol=1e-5)
     np.testing.assert_allclose(fit.theta[:, 3], 2.0, atol=1e-4)
 
@@ -209,7 +211,8 @@ def test_mle_with_auto_pupil_samples_picks_the_grid_its_prior_needs():
     optics = dict(pixels_per_lambda_f_over_d=2.0, w0_over_r=0.5)
     with pytest.raises(ValueError, match="priors"):
         MaximumLikelihood(**optics)(np.ones((1, 32, 32)), seidel)
-    auto = MaximumLikelihood(**optics, numerics=Numerics(pupil_samples="auto"))
+    # Converged tighter than the default ltol (1e-4 stops 1.2e-4 px, 6e-3 of the bound, short of it here).
+    auto = MaximumLikelihood(**optics, numerics=Numerics(pupil_samples="auto"), ltol=1e-9)
     truth = np.array([[15.3, 16.2]])
     render = SpotModel(2.0, 0.5, numerics=Numerics(pupil_samples=128, alias_tolerance=1e-4))
     clean = 5e3 * render(seidel, truth) + 2.0
