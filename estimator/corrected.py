@@ -13,12 +13,15 @@ directly. Fixed-point rule, per spot (window pixels)::
         x_{k+1} = x_0 - offset_k
 
 ``I`` is the model's pixel-integrated intensity (unit total over the plane) in the aberration frame at
-``azimuth_rad``; ``B`` is the median of the window's border (the base estimator's own border, 2 px) and
-``S = (sum(window) - B H W) / sum(I(prior, x_0))``, the background-subtracted window sum over the model's
-energy in the window (at least one standard deviation of that sum, so a faint spot renders positive). The
-error after ``k`` passes is of order ``|b'|^k |b|`` for a bias ``b`` of slope ``b'`` across the window;
-``b'`` is small where the spot lies inside the window (a translated spot keeps its bias), so two passes
-reach the fixed point to well below the bound (``docs/benchmarks/model-corrected.md``).
+``azimuth_rad``, rendered through :class:`estimator.forward.GridForward` (each distinct prior's intensity
+sampled once per 8 px cell of positions and interpolated; the spot model's pixels to about 1e-6 of the
+peak, after the spot model's own aliasing check at every position); ``B`` is the median of the window's
+border (the base estimator's own border, 2 px) and ``S = (sum(window) - B H W) / sum(I(prior, x_0))``, the
+background-subtracted window sum over the model's energy in the window (at least one standard deviation of
+that sum, so a faint spot renders positive). The error after ``k`` passes is of order ``|b'|^k |b|`` for a
+bias ``b`` of slope ``b'`` across the window; ``b'`` is small where the spot lies inside the window (a
+translated spot keeps its bias), so two passes reach the fixed point to well below the bound
+(``docs/benchmarks/model-corrected.md``).
 
 Signal and background. The three base estimators are invariant to an affine change ``S I + B`` of a
 noiseless window: ``atcog`` thresholds at the border median plus ``k`` border MADs (both scale with
@@ -484,13 +487,33 @@ class ModelCorrected(Estimator):
         return arr
 
     def _render(self, seidel: np.ndarray, centres: np.ndarray, azimuth: np.ndarray) -> np.ndarray:
+        """The model's unit windows at ``centres``: the spot model's aliasing check at every position, then
+        :class:`estimator.forward.GridForward` with one grid per distinct prior (a table's positions share
+        their prior's grid), whose pixels lie within about 1e-6 of the peak of the spot model's."""
+        from estimator.forward import GridForward
         from simulator.optics import SamplingError
 
         try:
-            return self.model(seidel, centres, azimuth)
+            self.model.check_sampling(seidel, centres, azimuth)
         except SamplingError as err:
             raise ValueError(f"priors: the spot model cannot represent these Seidel vectors at the positions "
                              f"of the correction: {err}") from err
+        if seidel.shape[0] == 0:
+            return np.empty((0, self.model.window, self.model.window))
+        # One grid per prior and RENDER_CELL_PX cell of positions, centred on the cell: every pixel is then a
+        # function of the prior and the position alone, whichever other spots share the call.
+        cell = np.round(centres / RENDER_CELL_PX)
+        keys = np.concatenate([seidel, np.asarray(azimuth, dtype=np.float64).reshape(-1, 1), cell], axis=1)
+        uniq, inverse = np.unique(keys, axis=0, return_inverse=True)
+        inverse = inverse.reshape(-1)
+        out = np.empty((seidel.shape[0], self.model.window, self.model.window))
+        for lo in range(0, uniq.shape[0], RENDER_PRIORS):      # bounded memory: ~60 kB of grid per prior
+            sel = (inverse >= lo) & (inverse < lo + RENDER_PRIORS)
+            part = uniq[lo:lo + RENDER_PRIORS]
+            forward = GridForward(self.model, part[:, :5], part[:, 5])
+            forward.place(np.arange(part.shape[0]), part[:, 6:] * RENDER_CELL_PX)
+            out[sel] = forward.value(inverse[sel] - lo, centres[sel])
+        return out
 
     def _signal(self, windows: np.ndarray, bkg: np.ndarray, noise: np.ndarray, energy: np.ndarray) -> np.ndarray:
         """``S``: background-subtracted window sum (at least one sigma of it) over the model's energy."""
@@ -700,6 +723,11 @@ class ModelCorrected(Estimator):
             v = np.diagonal(cov, axis1=1, axis2=2)[:, :2]
             out[idx] = np.where(np.isfinite(v) & (v >= 0), np.sqrt(np.abs(v)), np.inf)
         return out
+
+
+#: Distinct priors whose model grids :meth:`ModelCorrected._render` keeps at once, and the size of the
+#: cells of positions that share one grid (within the grid's 5 px reach of the cell's centre).
+RENDER_PRIORS, RENDER_CELL_PX = 512, 8.0
 
 
 @register("atcog-mc")
