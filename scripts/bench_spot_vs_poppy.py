@@ -1,0 +1,179 @@
+#!/usr/bin/env python
+"""The spot model against poppy's matrix Fourier transform: time per spot at a given centroid accuracy.
+
+Both compute the same physics from the same sampled pupil field (the data set's optics, p = 1.5,
+w0/R = 0.4, no stop, N = 128 pupil samples, Seidel uniform in +-4 pi at random azimuths, 32 x 32 windows,
+paraxial points within half a pixel of the window centre): doublespot's ``SpotModel`` (Dr.Jit, batched,
+2 x 2 Gauss-Legendre nodes per pixel, float32), the same transform with one kernel shared by the batch
+(``estimator.forward.ShiftForward``, numpy complex64, its set-up counted) and ``poppy.matrixDFT.matrix_dft`` (1.1.x, one spot per
+call, numpy float64 and complex128) on ``q x q`` sub-samples per pixel averaged to pixels, with the
+pupil field ``A exp(i Phi)`` built in numpy per spot (its cost counted: poppy's user builds it too). The
+accuracy of each is its centroid's distance from that of a reference (``SpotModel`` with 256 pupil
+samples, 8 x 8 nodes, float64) of the same spot, and its largest pixel error over the peak. poppy's
+transform uses ``exp(+i ...)``; it is given the conjugate field, whose intensity is the same image.
+
+    python scripts/bench_spot_vs_poppy.py [--n 128] [--seed 0] [--q 2,4,6,8] [--out docs/benchmarks/spot-vs-poppy]
+
+poppy is an optional benchmark dependency (``pip install "poppy>=1.1,<1.2"``); without it the command
+says so and exits 2. Writes ``OUT.json`` and ``OUT.md`` with the machine record (CPU, cores, load
+average before and after): the ratio of the times, measured in one process, is the figure to keep.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from benchmarks.harness import Timer, load_average, machine_record, write_report  # noqa: E402
+from simulator.optics import Numerics, SpotModel  # noqa: E402
+from simulator.optics.pupil import make_pupil_grid, seidel_coefficients  # noqa: E402
+
+P, W0, WINDOW, N = 1.5, 0.4, 32, 128
+
+
+def centroids(images: np.ndarray) -> np.ndarray:
+    """(B, 2) intensity centroids (x, y) in window px."""
+    total = images.sum(axis=(1, 2))
+    ar = np.arange(images.shape[-1], dtype=np.float64)
+    return np.stack([(images.sum(axis=1) * ar).sum(axis=1) / total, (images.sum(axis=2) * ar).sum(axis=1) / total],
+                    axis=1)
+
+
+def poppy_windows(matrix_dft, seidel: np.ndarray, azimuth: np.ndarray, centres: np.ndarray, q: int) -> np.ndarray:
+    """One spot per ``matrix_dft`` call on ``q x q`` sub-samples per pixel, averaged to pixels (midpoint rule)."""
+    grid = make_pupil_grid(N, W0, False, Numerics().tail_amplitude)
+    basis = grid.basis.reshape(8, N * N)
+    coeffs = seidel_coefficients(seidel, azimuth)
+    extent = grid.extent
+    npix = WINDOW * q
+    nlam_d = WINDOW * extent / P            # the window's width in lambda / D of the pupil array
+    out = np.empty((seidel.shape[0], WINDOW, WINDOW))
+    for k in range(seidel.shape[0]):
+        field = grid.amplitude * np.exp(1j * (coeffs[k] @ basis).reshape(N, N))
+        # ADJUSTABLE centring: the optical axis sits at the array centre plus the offset (sub-samples).
+        offset = ((centres[k, 1] - (WINDOW - 1) / 2.0) * q, (centres[k, 0] - (WINDOW - 1) / 2.0) * q)
+        u = matrix_dft(np.conj(field), nlam_d, npix, offset=offset, centering="ADJUSTABLE")
+        out[k] = (np.abs(u) ** 2).reshape(WINDOW, q, WINDOW, q).mean(axis=(1, 3))
+    return out
+
+
+def run(n: int, seed: int, qs: list[int]) -> dict:
+    from poppy.matrixDFT import matrix_dft
+
+    rng = np.random.default_rng(seed)
+    seidel = rng.uniform(-4 * math.pi, 4 * math.pi, (n, 5))
+    azimuth = rng.uniform(-math.pi, math.pi, n)
+    centres = (WINDOW - 1) / 2.0 + rng.uniform(-0.5, 0.5, (n, 2))
+    reference = SpotModel(P, W0, numerics=Numerics(pupil_samples=256, subpixel=8, dtype="float64",
+                                                   alias_tolerance=1e-4))(seidel, centres, azimuth)
+    ref_c = centroids(reference)
+    ref_peak = reference.max(axis=(1, 2))
+
+    def accuracy(images: np.ndarray) -> dict:
+        err = np.linalg.norm(centroids(images) - ref_c, axis=1)
+        scale = images.sum(axis=(1, 2)) / reference.sum(axis=(1, 2))     # poppy's normalisation differs
+        pix = np.abs(images / scale[:, None, None] - reference).max(axis=(1, 2)) / ref_peak
+        return {"centroid_err_max_px": float(err.max()), "centroid_err_rms_px": float(np.sqrt((err ** 2).mean())),
+                "pixel_err_max_over_peak": float(pix.max())}
+
+    model = SpotModel(P, W0, numerics=Numerics(pupil_samples=N, alias_tolerance=1e-4))
+    model(seidel, centres, azimuth)                                       # compile for this batch size
+    seconds = math.inf
+    for _ in range(3):
+        with Timer() as clock:
+            ours = model(seidel, centres, azimuth)
+        seconds = min(seconds, clock.wall_s)
+    rows = {"doublespot SpotModel (N 128, 2x2 Gauss-Legendre, float32, batched)":
+            {"us_per_spot": 1e6 * seconds / n, **accuracy(ours)}}
+    # The same transform with the kernel shared by the batch (the MLE's exact reference forward model).
+    from estimator.forward import ShiftForward
+
+    shift = ShiftForward(model, seidel, azimuth)
+    idx = np.arange(n)
+    shift.value(idx, centres)
+    seconds = math.inf
+    for _ in range(3):
+        with Timer() as clock:
+            fresh = ShiftForward(model, seidel, azimuth).value(idx, centres)
+        seconds = min(seconds, clock.wall_s)
+    rows["doublespot ShiftForward (the same MFT, kernel shared by the batch, float32)"] = {
+        "us_per_spot": 1e6 * seconds / n, **accuracy(fresh)}
+    poppy_windows(matrix_dft, seidel[:2], azimuth[:2], centres[:2], qs[0])  # warm-up
+    for q in qs:
+        with Timer() as clock:
+            theirs = poppy_windows(matrix_dft, seidel, azimuth, centres, q)
+        rows[f"poppy matrix_dft (N 128, {q}x{q} sub-samples, float64, one spot per call)"] = {
+            "q": q, "us_per_spot": 1e6 * clock.wall_s / n, **accuracy(theirs)}
+    return {"n": n, "seed": seed, "rows": rows}
+
+
+def format_markdown(report: dict) -> str:
+    m = report["machine"]
+    ours_key = next(iter(report["rows"]))
+    ours = report["rows"][ours_key]
+    lines = [f"# The spot model against poppy's matrix Fourier transform ({report['n']} spots, seed {report['seed']})", "",
+             f"Machine: {m.get('cpu_model')}, {m.get('cores')} cores, load average before {report['load_before']} "
+             f"and after {report['load_after']}; poppy {report.get('poppy_version')}. Command: `{report['command']}`", "",
+             "Centroid error: distance from the centroid of a reference (`SpotModel`, 256 pupil samples, 8x8 nodes, "
+             "float64) of the same spot; pixel error: largest over the reference's peak, after matching the total.", "",
+             "| method | us per spot | x doublespot's time | centroid error max / rms px | pixel error / peak |",
+             "|---|---|---|---|---|"]
+    for name, r in report["rows"].items():
+        lines.append(f"| {name} | {r['us_per_spot']:.1f} | {r['us_per_spot'] / ours['us_per_spot']:.1f} | "
+                     f"{r['centroid_err_max_px']:.1e} / {r['centroid_err_rms_px']:.1e} | {r['pixel_err_max_over_peak']:.1e} |")
+    good = [r for k, r in report["rows"].items() if "q" in r and r["centroid_err_max_px"] <= 1e-4]
+    lines.append("")
+    if good and ours["centroid_err_max_px"] <= 1e-4:
+        best = min(good, key=lambda r: r["us_per_spot"])
+        shift = next((r for k, r in report["rows"].items() if k.startswith("doublespot ShiftForward")), None)
+        lines.append(f"At <= 1e-4 px centroid error: poppy's fastest ({best['q']}x{best['q']}) takes "
+                     f"{best['us_per_spot'] / ours['us_per_spot']:.1f} times the spot model's time per spot"
+                     + (f" and {best['us_per_spot'] / shift['us_per_spot']:.1f} times the shared-kernel transform's."
+                        if shift else "."))
+    else:
+        lines.append("No poppy sampling here reaches <= 1e-4 px centroid error alongside doublespot's; see the table.")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--n", type=int, default=128, help="spots (default 128)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--q", default="2,4,6,8", help="poppy's sub-samples per pixel and axis, comma-separated")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks" / "spot-vs-poppy"))
+    args = ap.parse_args(argv)
+    try:
+        qs = [int(v) for v in args.q.split(",") if v]
+    except ValueError:
+        qs = []
+    if not qs or min(qs) < 1 or max(qs) > 32:
+        print(f"--q {args.q}: must be comma-separated integers in [1, 32]", file=sys.stderr)
+        return 2
+    if not 2 <= args.n <= 100_000:
+        print(f"--n {args.n}: must be in [2, 100000]", file=sys.stderr)
+        return 2
+    try:
+        import poppy
+    except ImportError:
+        print('poppy is not installed: pip install "poppy>=1.1,<1.2" (an optional benchmark dependency)', file=sys.stderr)
+        return 2
+    machine = machine_record(libraries=("drjit",))
+    report = {"machine": machine, "load_before": machine["load_average_1_5_15"], "poppy_version": poppy.__version__,
+              "command": " ".join(["python scripts/bench_spot_vs_poppy.py"] + list(argv if argv is not None else sys.argv[1:]))}
+    report.update(run(args.n, args.seed, qs))
+    report["load_after"] = load_average()
+    out = Path(args.out).with_suffix("")
+    write_report(out.parent, out.name, report, format_markdown(report), indent=1, default=str)
+    print(format_markdown(report))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
