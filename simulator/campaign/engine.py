@@ -111,10 +111,20 @@ def render_and_write(render_frame: RenderFrame, index: int, out_dir: str | os.Pa
     into place only while that driver still holds the folder; otherwise
     :class:`~simulator.campaign.lease.LeaseLostError` is raised and nothing is written.
     """
+    image, truth = _render(render_frame, index)
+    return _write(index, image, truth, out_dir, identity, lease)
+
+
+def _render(render_frame: RenderFrame, index: int) -> tuple[Any, Any]:
     result = render_frame(index)
     if not isinstance(result, tuple) or len(result) != 2:
         raise ValueError(f"render_frame({index}) must return (image, truth), got {type(result).__name__}")
-    image, truth = result
+    return result
+
+
+def _write(index: int, image: Any, truth: Any, out_dir: str | os.PathLike, identity: CampaignIdentity,
+           lease: str | None = None) -> FrameRecord:
+    """Stamp and write one rendered frame atomically (the second half of :func:`render_and_write`)."""
     name = frame_name(index)
     path = Path(out_dir) / name
     guard = None if lease is None else (lambda tmp: check_lease(out_dir, lease, tmp))
@@ -271,6 +281,33 @@ def _plan(manifest: Manifest, out: Path, identity: CampaignIdentity, indices: ra
     return skipped, todo, redone, adopted
 
 
+def _run_pipelined(render_frame: RenderFrame, todo: list[int], out: Path, identity: CampaignIdentity,
+                   done: Callable[[FrameRecord], None]) -> None:
+    """One process: frame ``i`` is encoded and written by one writer thread while frame ``i + 1`` renders
+    (OpenEXR's encoder, zlib and hashlib release the GIL, so the two overlap on two cores). Frames are
+    written and recorded in order, each after its file is in place; if a render fails, the frame being
+    written is still finished and recorded before the error propagates. The bytes of every frame are
+    those :func:`render_and_write` writes."""
+    with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-writer") as writer:
+        pending: cf.Future | None = None
+        try:
+            for index in todo:
+                image, truth = _render(render_frame, index)
+                future = writer.submit(_write, index, image, truth, out, identity)
+                if pending is not None:
+                    done(pending.result())
+                pending = future
+        except BaseException:
+            if pending is not None and not pending.cancelled():
+                try:
+                    done(pending.result())
+                except Exception:  # the render's error is the one to report
+                    pass
+            raise
+        if pending is not None:
+            done(pending.result())
+
+
 def _run_parallel(submit: Callable[[int], cf.Future], todo: list[int], done: Callable[[FrameRecord], None],
                   ) -> None:
     futures = [submit(index) for index in todo]
@@ -379,8 +416,7 @@ def run_campaign(render_frame: RenderFrame, n_frames: int, out_dir: str | os.Pat
 
         try:
             if executor is None and workers == 1:
-                for index in todo:
-                    done(render_and_write(render_frame, index, out, identity))
+                _run_pipelined(render_frame, todo, out, identity, done)
             elif executor is not None:
                 _run_parallel(lambda i: executor.submit(_executor_task, render_frame, i, str(out), identity,
                                                         lease), todo, done)

@@ -59,3 +59,22 @@ def test_pool_failure_keeps_finished_frames_and_resumes(tmp_path):
     reference = tmp_path / "reference"
     _run(GaussianSpotFrames(seed=SEED), reference)
     assert fingerprint(out) == fingerprint(reference)
+
+
+def test_serial_failure_records_the_frame_being_written(tmp_path):
+    """One process writes frame i in a writer thread while frame i + 1 renders: when the render of frame 3
+    fails, frames 0 to 2 (frame 2 still being written) are on disk and in the manifest, nothing else, and
+    the resumed campaign is the uninterrupted one, byte for byte."""
+    out, log_dir = tmp_path / "out", tmp_path / "log"
+    log_dir.mkdir()
+    with pytest.raises(RuntimeError, match="frame 3"):
+        _run(LoggedFrames(log_dir, fail_at=3), out)
+    recorded = json.loads((out / "manifest.json").read_text())
+    assert recorded["status"] == "interrupted"
+    assert sorted(v["index"] for v in recorded["frames"].values()) == [0, 1, 2]
+    assert sorted(p.name for p in out.glob("frame_*.exr")) == [f"frame_00000{i}.exr" for i in range(3)]
+    summary = _run(GaussianSpotFrames(seed=SEED), out)
+    assert set(summary.skipped) == {0, 1, 2} and set(summary.rendered) == {3, 4}
+    reference = tmp_path / "reference"
+    _run(GaussianSpotFrames(seed=SEED), reference)
+    assert fingerprint(out) == fingerprint(reference)
