@@ -11,6 +11,10 @@ two products with one fixed matrix ``K0`` for the whole batch (single BLAS calls
 products), and ``dU/dc_x`` multiplies ``d_x`` by ``i pi u / p``. Same grid, nodes and normalisation as
 :class:`simulator.optics.SpotModel`, hence the same pixel values up to rounding (complex64 for float32
 numerics, complex128 for float64; the kernels and phases are computed in float64 first).
+
+:class:`GridForward` (the MLE's default) goes one step further: each spot's intensity is computed once on
+a fine grid around its position, and every later window is a separable interpolation of that grid, two
+small products per spot instead of two MFT stages (class notes).
 """
 from __future__ import annotations
 
@@ -96,12 +100,10 @@ class ShiftForward:
     def _phases(self, c: np.ndarray) -> np.ndarray:
         return np.exp(1j * self.k * c[:, None] * self.u[None, :]).astype(self.ctype)      # (n, N)
 
-    def _stage1(self, e: np.ndarray, kernel: np.ndarray | None = None) -> np.ndarray:
-        """``e K^T`` for ``e`` (n, N, N) and the kernel ``K`` (default ``K0``, (Wq, N)): (n, N, Wq), one BLAS
-        product for the batch."""
+    def _stage1(self, e: np.ndarray) -> np.ndarray:
+        """``e K0^T`` for ``e`` (n, N, N): (n, N, Wq), one BLAS product for the batch."""
         nb, n, _ = e.shape
-        k = self.k0 if kernel is None else kernel
-        return (e.reshape(nb * n, n) @ k.T).reshape(nb, n, -1)                             # [b, v, j]
+        return (e.reshape(nb * n, n) @ self.k0.T).reshape(nb, n, -1)                       # [b, v, j]
 
     def _stage2(self, t: np.ndarray, dy: np.ndarray) -> np.ndarray:
         """``K0 diag(dy) t`` for ``t`` (n, N, Wq): (n, Wq, Wq) indexed [b, row, column]."""
