@@ -57,6 +57,11 @@ class NetEstimator(Estimator):
         ``"cpu"`` or ``"cuda[:k]"``.
     batch_size : int
         Windows per forward pass, >= 1.
+    sigma_calibration : str or Path
+        ``"auto"`` (default): a robust network's ``sigma_xy`` is multiplied by the factors of
+        ``<checkpoint stem>.sigma-calibration.json`` next to the checkpoint when that file exists
+        (:mod:`estimator.net.calibration`; checked against the checkpoint's SHA-256); ``"off"``: the
+        network's own sigma; a path: that calibration file (it must exist and match).
 
     Notes
     -----
@@ -78,6 +83,7 @@ class NetEstimator(Estimator):
     checkpoint: str | Path = DEFAULT_CHECKPOINTS["net"]
     device: str = "cpu"
     batch_size: int = 1024
+    sigma_calibration: str | Path = "auto"
 
     conditioned: ClassVar[bool] = True
     design: ClassVar[str | None] = "robust"
@@ -104,6 +110,30 @@ class NetEstimator(Estimator):
             raise validate.fail("checkpoint", f"a {self.design!r} network (this one is {predictor.design!r}; use {other!r})",
                                 str(path))
         object.__setattr__(self, "_predictor", predictor)
+        object.__setattr__(self, "_calibration", self._load_calibration(path, predictor.design))
+
+    def _load_calibration(self, checkpoint: Path, design: str | None) -> Any:
+        from estimator.net.calibration import calibration_path, load_calibration
+
+        choice = self.sigma_calibration
+        if isinstance(choice, str) and choice == "off":
+            return None
+        if isinstance(choice, str) and choice == "auto":
+            path = calibration_path(checkpoint)
+            if design != "robust" or not path.exists():
+                return None
+        else:
+            if not isinstance(choice, (str, Path)):
+                raise validate.fail("sigma_calibration", "'auto', 'off' or the path of a calibration file", choice)
+            path = Path(choice)
+            if design != "robust":
+                raise validate.fail("sigma_calibration", "'auto' or 'off' for a network without a sigma head", str(path))
+        return load_calibration(path, checkpoint)
+
+    @property
+    def calibration(self) -> Any:
+        """The :class:`estimator.net.calibration.SigmaCalibration` applied to ``sigma_xy``, or ``None``."""
+        return self._calibration
 
     @property
     def predictor(self) -> Any:
@@ -122,6 +152,8 @@ class NetEstimator(Estimator):
         prior = np.zeros((windows.shape[0], 5)) if priors is None else priors
         if self._predictor.design == "robust":
             xy, sigma, flags = self._predictor.predict(windows, prior, azimuth_rad)
+            if self._calibration is not None:
+                sigma = self._calibration.apply(windows, sigma)
             return Estimate(xy, sigma, flags)
         if priors is not None and azimuth_rad is not None:
             priors = window_frame_seidel(priors, azimuth_rad, atol=self.azimuth_atol_rad)
