@@ -283,29 +283,34 @@ def _plan(manifest: Manifest, out: Path, identity: CampaignIdentity, indices: ra
 
 def _run_pipelined(render_frame: RenderFrame, todo: list[int], out: Path, identity: CampaignIdentity,
                    done: Callable[[FrameRecord], None]) -> None:
-    """One process: frame ``i`` is encoded and written by one writer thread while frame ``i + 1`` renders
-    (OpenEXR's encoder, zlib and hashlib release the GIL, so the two overlap on two cores). Frames are
-    written and recorded in order, each after its file is in place; if a render fails, the frame being
-    written is still finished and recorded before the error propagates. The bytes of every frame are
-    those :func:`render_and_write` writes."""
+    """One process: frame ``i`` is written and recorded by one writer thread while frame ``i + 1`` renders
+    (OpenEXR's encoder, zlib and hashlib release the GIL, so the two overlap on two cores). The writer
+    records each frame (``done``) right after its file is in place and before it starts the next, so the
+    folder is what a serial run leaves at every instant, a kill included; at most one rendered frame waits.
+    If a render fails, the frame being written is finished and recorded before the error propagates; a
+    failed write stops the run with its error. The bytes of every frame are those :func:`render_and_write`
+    writes."""
+
+    def write_and_record(index: int, image: Any, truth: Any) -> None:
+        done(_write(index, image, truth, out, identity))
+
     with cf.ThreadPoolExecutor(max_workers=1, thread_name_prefix="frame-writer") as writer:
         pending: cf.Future | None = None
         try:
             for index in todo:
                 image, truth = _render(render_frame, index)
-                future = writer.submit(_write, index, image, truth, out, identity)
                 if pending is not None:
-                    done(pending.result())
-                pending = future
+                    pending.result()                   # the previous frame is written and recorded
+                pending = writer.submit(write_and_record, index, image, truth)
         except BaseException:
-            if pending is not None and not pending.cancelled():
+            if pending is not None:
                 try:
-                    done(pending.result())
+                    pending.result()
                 except Exception:  # the render's error is the one to report
                     pass
             raise
         if pending is not None:
-            done(pending.result())
+            pending.result()
 
 
 def _run_parallel(submit: Callable[[int], cf.Future], todo: list[int], done: Callable[[FrameRecord], None],
