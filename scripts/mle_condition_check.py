@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> int:
         for cond, data in zip(CONDITIONS, render_conditions(cfg, args.n, seed, CONDITIONS)):
             if cond.name not in chosen:
                 continue
-            sig = runner._bound(data, model)
+            sig = runner.bound_at_truth(data, model)
             res = mle.estimate(data["windows"], data["seidel"])
             err = res.xy - data["truth_xy"]
             ratio = np.sqrt(np.mean((err ** 2).sum(1))) / np.sqrt(np.mean((sig ** 2).sum(1)))

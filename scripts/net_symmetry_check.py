@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from estimator.evaluate import metrics
     from estimator.evaluate.conditions import dataset_config
-    from estimator.evaluate.runner import _bound
+    from estimator.evaluate.runner import bound_at_truth
     from estimator.net.predict import NetPredictor
     from simulator.dataset import load_split
     from simulator.dataset.generate import spot_model
@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     phi = data.get("azimuth_rad", np.zeros(n))
     windows = data["windows"].astype(np.float64)
     size = windows.shape[-1]
-    sigma_crlb = _bound(data, spot_model(config))
+    sigma_crlb = bound_at_truth(data, spot_model(config))
     edges = metrics.snr_edges_for(float(config.snr_db_range[1]))
 
     estimates, seconds = [], []

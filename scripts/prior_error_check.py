@@ -44,7 +44,7 @@ def main(argv: list[str] | None = None) -> int:
     from estimator.bound_eval import perturb_priors
     from estimator.evaluate.cli import parse_overrides
     from estimator.evaluate.conditions import dataset_config
-    from estimator.evaluate.runner import _bound
+    from estimator.evaluate.runner import bound_at_truth
     from simulator.dataset import load_split
     from simulator.dataset.generate import spot_model
     from simulator.dataset.model import Dataset
@@ -64,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
     data = {k: v[keep] for k, v in data.items()}
     n = keep.size
     phi = data.get("azimuth_rad", np.zeros(n))
-    sigma = _bound(data, spot_model(dataset_config(raw)))
+    sigma = bound_at_truth(data, spot_model(dataset_config(raw)))
     crlb = float(np.sqrt((sigma ** 2).sum(axis=1).mean()))
     windows = data["windows"].astype(np.float64)
     print(f"{n} test spots of {args.data} above {args.snr_min:g} dB; CRLB {crlb:.4f} px; RMSE / CRLB:")

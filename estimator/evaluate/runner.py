@@ -36,7 +36,7 @@ from estimator.evaluate import metrics
 from estimator.evaluate.timing import machine_info, set_threads, single_spot_rate, timed_estimate
 from simulator import validate
 
-__all__ = ["ABLATION", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "GAMMAS", "ablation",
+__all__ = ["ABLATION", "bound_at_truth", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "GAMMAS", "ablation",
            "build_estimators", "evaluate", "prior_users"]
 
 
@@ -205,8 +205,10 @@ def _flag_counts(flags: np.ndarray) -> dict[str, int]:
     return out
 
 
-def _bound(data: dict[str, np.ndarray], model: Any, chunk: int = 1000) -> np.ndarray:
-    """``(B, 2)`` per-axis bound at the truth, in chunks (the Jacobian holds ``2 W^2`` floats per spot)."""
+def bound_at_truth(data: dict[str, np.ndarray], model: Any, chunk: int = 1000) -> np.ndarray:
+    """``(B, 2)`` per-axis Cramer-Rao bound (px) of a split's spots at their truth (``data``: the arrays of
+    :func:`simulator.dataset.load_split`; ``model``: the spot model that made them), in chunks of ``chunk``
+    spots (the Jacobian holds ``2 W^2`` floats per spot)."""
     from estimator.bound import crlb
 
     n = data["seidel"].shape[0]
@@ -276,7 +278,7 @@ def evaluate(settings: EvaluationSettings, command: str = "",
     log(f"data: {directory} split {settings.split}: {n} of {n_split} spots")
 
     t0 = time.perf_counter()
-    sigma_xy = _bound(data, model)
+    sigma_xy = bound_at_truth(data, model)
     log(f"bound: {n} spots in {time.perf_counter() - t0:.1f} s")
 
     for name, reason in skipped.items():
@@ -437,7 +439,7 @@ def _conditions(ests: dict, ds_config: Any, model: Any, settings: EvaluationSett
     log(f"conditions: {len(conditions)} x {settings.conditions_n} spots rendered in {time.perf_counter() - t0:.1f} s")
     rows = []
     for cond, data in zip(conditions, samples):
-        sig = _bound(data, model)
+        sig = bound_at_truth(data, model)
         row = {"name": cond.name, "seidel_rad": list(cond.seidel_rad), "n": int(data["windows"].shape[0]),
                "crlb_px": float(np.sqrt(np.mean((sig ** 2).sum(axis=1)))), "estimators": {}}
         for name, est in ests.items():

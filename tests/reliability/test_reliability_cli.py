@@ -58,7 +58,7 @@ def test_evaluate_checks_names_and_options_before_the_bound(capsys, dataset, tmp
     def no_bound(*args, **kwargs):
         raise AssertionError("the bound was computed before the estimator names were checked")
 
-    monkeypatch.setattr(runner, "_bound", no_bound)
+    monkeypatch.setattr(runner, "bound_at_truth", no_bound)
     out = tmp_path / "ev"
     fails(capsys, ["evaluate", "--data", dataset, "--estimators", "cog,nope", "--out", out],
           "estimators: unknown ['nope']")
