@@ -59,6 +59,16 @@ def main(argv=None) -> int:
     }
     atomic_write_json(str(stem) + ".json", info, indent=2)
     print(json.dumps({k: info[k] for k in ("best_epoch", "best_val_rmse_px", "epochs_at_best")}))
+    from estimator.net.calibration import calibration_path, load_calibration
+    from simulator.errors import UsageError
+
+    table = calibration_path(dest)
+    if table.exists():
+        try:
+            load_calibration(table, dest)
+        except UsageError:  # fitted for other bytes: the estimator refuses it until it is refit
+            print(f"{table} was fitted for another checkpoint; refit it: python scripts/net_calibrate_sigma.py "
+                  f"--checkpoint {dest} --overwrite (or pass sigma_calibration='off')")
     return 0
 
 
