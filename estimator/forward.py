@@ -29,6 +29,17 @@ from simulator.optics.pupil import seidel_coefficients
 __all__ = ["FullForward", "ShiftForward", "GridForward", "grid_oversampling"]
 
 
+def _pupil_field(phase: np.ndarray, amplitude: np.ndarray, ctype: Any) -> np.ndarray:
+    """``amplitude exp(i phase)`` in ``ctype`` (complex64 or complex128): the float64 phase is rounded to
+    the matching real precision first, then one sine and one cosine per sample."""
+    phase = phase.astype(np.float32 if ctype == np.complex64 else np.float64)
+    field = np.empty(phase.shape, dtype=ctype)
+    np.cos(phase, out=field.real)
+    np.sin(phase, out=field.imag)
+    field *= amplitude
+    return field
+
+
 class FullForward:
     """The spot model itself at each spot's fixed prior and azimuth: ``value(idx, xy)`` (n, H, W) and
     ``jacobian(idx, xy)`` (n, 2, H, W) d/d(x, y) for spots ``idx`` at window positions ``xy`` (n, 2)."""
@@ -87,12 +98,7 @@ class ShiftForward:
     def _make_field(self, i: np.ndarray) -> np.ndarray:
         """``A exp(i Phi)`` of spots ``i`` at their priors, (n, N, N) indexed [b, v, u]."""
         n = self._amp.shape[0]
-        phase = (self._coeffs[i] @ self._basis).reshape(-1, n, n).astype(self._real)
-        field = np.empty(phase.shape, dtype=self.ctype)
-        np.cos(phase, out=field.real)
-        np.sin(phase, out=field.imag)
-        field *= self._amp
-        return field
+        return _pupil_field((self._coeffs[i] @ self._basis).reshape(-1, n, n), self._amp, self.ctype)
 
     def field(self, i: np.ndarray) -> np.ndarray:
         return self._make_field(i) if self._fields is None else self._fields[i]
@@ -213,27 +219,22 @@ def _oversampling(p: float, w0_over_r: float, stop: bool, n: int, tail: float) -
     return max(2, math.ceil(f_eff / MAX_CYCLES_PER_SAMPLE - 1e-9))
 
 
-_GEOMETRY: dict = {}
+@functools.lru_cache(maxsize=16)
+def _grid_geometry(p: float, w0_over_r: float, stop: bool, n: int, tail: float, r: int, wf: int,
+                   dtype: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:class:`GridForward`'s fixed arrays for one pupil grid (the spot model's, rebuilt from its
+    parameters): the kernel ``K_h`` ``(wf, N)``, the phase basis with the two ramps ``u`` and ``v`` appended
+    ``(10, N * N)`` (their weights are ``k`` times the shift) and the amplitude ``(N, N)`` in ``dtype``
+    (the numerics' precision); made once per grid and size."""
+    from simulator.optics.pupil import make_pupil_grid
 
-
-def _grid_geometry(grid: Any, k: float, r: int, wf: int, ctype: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:class:`GridForward`'s fixed arrays for one pupil grid: the kernel ``K_h`` ``(wf, N)``, the phase
-    basis with the two ramps ``u`` and ``v`` appended ``(10, N * N)`` (their weights are ``k`` times the
-    shift) and the amplitude ``(N, N)`` in the numerics' precision; made once per grid and size."""
-    key = (id(grid), k, r, wf, np.dtype(ctype).name)
-    hit = _GEOMETRY.get(key)
-    if hit is not None and hit[0] is grid:
-        return hit[1]
+    grid = make_pupil_grid(n, w0_over_r, stop, tail)
     u = grid.coords
-    n = u.size
-    kh = np.exp(-1j * k * (np.arange(wf) / r)[:, None] * u[None, :]).astype(ctype)
+    ctype = np.complex64 if dtype == "float32" else np.complex128
+    kh = np.exp(-1j * (math.pi / p) * (np.arange(wf) / r)[:, None] * u[None, :]).astype(ctype)
     ramps = np.stack([np.broadcast_to(u[None, :], (n, n)).ravel(), np.broadcast_to(u[:, None], (n, n)).ravel()])
     basis = np.concatenate([grid.basis.reshape(8, n * n), ramps])
-    amp = grid.amplitude.astype(np.float32 if ctype == np.complex64 else np.float64)
-    if len(_GEOMETRY) >= 16:
-        _GEOMETRY.clear()
-    _GEOMETRY[key] = (grid, (kh, basis, amp))
-    return kh, basis, amp
+    return kh, basis, grid.amplitude.astype(dtype)
 
 
 @functools.lru_cache(maxsize=16)
@@ -292,7 +293,8 @@ class GridForward:
         self.wf = int(round(2 * self.reach * self.r)) + self.span + 2      # fine samples per axis
         self.k = math.pi / model.p
         self.norm = model._norm
-        self.kh, self._basis, self._amp = _grid_geometry(model.grid, self.k, self.r, self.wf, self.ctype)
+        self.kh, self._basis, self._amp = _grid_geometry(model.p, model.w0_over_r, model.stop, nm.pupil_samples,
+                                                         nm.tail_amplitude, self.r, self.wf, nm.dtype)
         self._coeffs = seidel_coefficients(np.asarray(seidel, dtype=np.float64),
                                            np.asarray(azimuth_rad, dtype=np.float64))
         b = self._coeffs.shape[0]
@@ -317,11 +319,7 @@ class GridForward:
             j, c = i[lo:lo + 32], -s0[lo:lo + 32]
             nb = len(j)
             phase = np.concatenate([self._coeffs[j], c * self.k], axis=1) @ self._basis   # (nb, N * N)
-            phase = phase.reshape(nb, n, n).astype(self.real)
-            field = np.empty(phase.shape, dtype=self.ctype)
-            np.cos(phase, out=field.real)
-            np.sin(phase, out=field.imag)
-            field *= self._amp
+            field = _pupil_field(phase.reshape(nb, n, n), self._amp, self.ctype)
             t = (field.reshape(nb * n, n) @ self.kh.T).reshape(nb, n, wf)                # [b, v, column]
             u = (t.transpose(0, 2, 1).reshape(nb * wf, n) @ self.kh.T).reshape(nb, wf, wf)
             u = u.transpose(0, 2, 1)                                                     # [b, row, column]
@@ -416,11 +414,8 @@ class GridForward:
             corner, f, df = self._filters(xy[sel], self.s0[i])
             x = self._gather(i, corner) @ self._banded(f[:, 0], df[:, 0])              # (n, L, 2W): G [F, dF]
             pix = self._banded_t(f[:, 1]) @ x                                             # (n, W, 2W)
-            if sel.all():
-                out[:, 0], out[:, 1] = pix[:, :, :w], pix[:, :, w:]
-                out[:, 2] = self._banded_t(df[:, 1]) @ x[:, :, :w]
-            else:
-                out[sel] = np.stack([pix[:, :, :w], pix[:, :, w:], self._banded_t(df[:, 1]) @ x[:, :, :w]], axis=1)
+            out[sel, 0], out[sel, 1] = pix[:, :, :w], pix[:, :, w:]
+            out[sel, 2] = self._banded_t(df[:, 1]) @ x[:, :, :w]
         return out
 
     def jacobian(self, idx: np.ndarray, xy: np.ndarray) -> np.ndarray:

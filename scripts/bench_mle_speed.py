@@ -114,7 +114,7 @@ def run_mle(options: dict, spots: dict, repeats: int = 3) -> dict:
     try:
         est.fit(w, s, azimuth_rad=a)
     except ValueError as err:        # e.g. a pupil grid too coarse for the priors
-        return {"error": str(err).split(":")[0] + ": " + str(err).split(":")[1][:80], "n": len(w)}
+        return {"error": str(err)[:120], "n": len(w)}
     seconds = math.inf
     for _ in range(repeats):
         with Timer() as clock:

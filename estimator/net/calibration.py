@@ -49,6 +49,11 @@ def window_keys(windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return snr, noise
 
 
+def _cells(windows: np.ndarray, snr_edges_db: Any, noise_edges_e: Any) -> tuple[np.ndarray, np.ndarray]:
+    snr, noise = window_keys(windows)
+    return np.digitize(snr, snr_edges_db), np.digitize(noise, noise_edges_e)
+
+
 def calibration_path(checkpoint: str | Path) -> Path:
     """Where the calibration of ``checkpoint`` lives: ``<folder>/<stem>.sigma-calibration.json``."""
     path = Path(checkpoint)
@@ -89,8 +94,7 @@ class SigmaCalibration:
 
     def cells(self, windows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Row and column of each window's cell, ``(B,)`` int each."""
-        snr, noise = window_keys(windows)
-        return np.digitize(snr, self.snr_edges_db), np.digitize(noise, self.noise_edges_e)
+        return _cells(windows, self.snr_edges_db, self.noise_edges_e)
 
     def apply(self, windows: np.ndarray, sigma_xy: np.ndarray) -> np.ndarray:
         """``sigma_xy`` ``(B, 2)`` times each window's factor (an infinite sigma stays infinite)."""
@@ -104,9 +108,7 @@ class SigmaCalibration:
         ``windows`` ``(B, H, W)`` (module notes)."""
         z = np.abs(np.asarray(errors, dtype=np.float64) / np.asarray(sigma_xy, dtype=np.float64))
         snr_edges, noise_edges = tuple(float(v) for v in snr_edges_db), tuple(float(v) for v in noise_edges_e)
-        probe = cls(snr_edges, noise_edges, tuple((1.0,) * (len(noise_edges) + 1) for _ in range(len(snr_edges) + 1)),
-                    checkpoint_sha256)
-        rows, cols = probe.cells(windows)
+        rows, cols = _cells(windows, snr_edges, noise_edges)
         factors = np.ones((len(snr_edges) + 1, len(noise_edges) + 1))
         counts = np.zeros(factors.shape, dtype=np.int64)
         for r in range(factors.shape[0]):

@@ -234,18 +234,18 @@ class AliasCheck:
         cumulative = np.cumsum(energy[order]) / energy.sum()
         keep = np.sort(order[cumulative > neglect])
         g = gradient_basis(grid).reshape(2, 8, -1)
-        self._grad = [np.ascontiguousarray(g[0][:, keep]), np.ascontiguousarray(g[1][:, keep])]
         self._energy = energy[keep] / energy.sum()
         self._step = grid.step
         self._tensor = tensor
+        # The numpy path's precision: the tensor's when there is one (small batches run in numpy).
+        self._dt = np.float64 if tensor is None or "64" in tensor.__name__ else np.float32
+        self._grad_np = [np.ascontiguousarray(g[a][:, keep], dtype=self._dt) for a in (0, 1)]
         if tensor is not None:
             import drjit as dr
 
             self._dr = dr
-            dt = np.float32 if "64" not in tensor.__name__ else np.float64
-            self._dt = dt
-            self._grad_t = [tensor(x.astype(dt)) for x in self._grad]
-            self._energy_t = tensor(np.ascontiguousarray(self._energy[:, None], dtype=dt))
+            self._grad_t = [tensor(x) for x in self._grad_np]
+            self._energy_t = tensor(np.ascontiguousarray(self._energy[:, None], dtype=self._dt))
 
     def __call__(self, coeffs: np.ndarray, centres: np.ndarray, window: int, p: float) -> np.ndarray:
         period = 2.0 * p / self._step
@@ -256,10 +256,9 @@ class AliasCheck:
         scale = p / np.pi
         if self._tensor is None or coeffs.shape[0] <= SMALL_BATCH:
             # numpy for a few spots (a Dr.Jit launch costs more than the check), in the tensor's precision.
-            dt = np.float64 if self._tensor is None else self._dt
             bad = np.zeros((coeffs.shape[0], self._energy.size), dtype=bool)
             for a in (0, 1):
-                x_l = (coeffs * scale).astype(dt) @ self._grad[a].astype(dt)
+                x_l = (coeffs * scale).astype(self._dt) @ self._grad_np[a]
                 bad |= (x_l <= lower[a][:, None]) | (x_l >= upper[a][:, None])
             return bad.astype(np.float64) @ self._energy
         dr, T, dt = self._dr, self._tensor, self._dt
