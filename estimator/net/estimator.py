@@ -116,18 +116,18 @@ class NetEstimator(Estimator):
         from estimator.net.calibration import calibration_path, load_calibration
 
         choice = self.sigma_calibration
-        if isinstance(choice, str) and choice == "off":
+        if not isinstance(choice, (str, Path)):
+            raise validate.fail("sigma_calibration", "'auto', 'off' or the path of a calibration file", choice)
+        if choice == "off":
             return None
-        if isinstance(choice, str) and choice == "auto":
+        if choice == "auto":
             path = calibration_path(checkpoint)
             if design != "robust" or not path.exists():
                 return None
+        elif design != "robust":
+            raise validate.fail("sigma_calibration", "'auto' or 'off' for a network without a sigma head", str(choice))
         else:
-            if not isinstance(choice, (str, Path)):
-                raise validate.fail("sigma_calibration", "'auto', 'off' or the path of a calibration file", choice)
             path = Path(choice)
-            if design != "robust":
-                raise validate.fail("sigma_calibration", "'auto' or 'off' for a network without a sigma head", str(path))
         return load_calibration(path, checkpoint)
 
     @property
