@@ -20,6 +20,7 @@ byte-identical folders.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import ctypes
 import multiprocessing
 import os
@@ -426,11 +427,19 @@ def run_campaign(render_frame: RenderFrame, n_frames: int, out_dir: str | os.Pat
                 _run_parallel(lambda i: executor.submit(_executor_task, render_frame, i, str(out), identity,
                                                         lease), todo, done)
             elif todo:
-                with cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)),
-                                            mp_context=multiprocessing.get_context(mp_context),
-                                            initializer=_init_worker,
-                                            initargs=(render_frame, os.getpid())) as pool:
+                pool = cf.ProcessPoolExecutor(max_workers=min(workers, len(todo)),
+                                              mp_context=multiprocessing.get_context(mp_context),
+                                              initializer=_init_worker, initargs=(render_frame, os.getpid()))
+                try:
                     _run_parallel(lambda i: pool.submit(_pool_task, i, str(out), identity, lease), todo, done)
+                except BaseException:
+                    # A signal raised while the pool was starting (SIGTERM from the CLI) can leave its manager
+                    # thread unstarted, and shutdown then fails with a RuntimeError that would hide the
+                    # signal; the workers die with the driver all the same (_die_with_driver).
+                    with contextlib.suppress(RuntimeError):
+                        pool.shutdown(wait=True)
+                    raise
+                pool.shutdown(wait=True)
         except BaseException:
             manifest.status = "interrupted"
             manifest.save(out)

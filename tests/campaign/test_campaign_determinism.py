@@ -78,3 +78,23 @@ def test_serial_failure_records_the_frame_being_written(tmp_path):
     reference = tmp_path / "reference"
     _run(GaussianSpotFrames(seed=SEED), reference)
     assert fingerprint(out) == fingerprint(reference)
+
+
+def test_a_signal_while_the_pool_starts_is_the_error_reported(tmp_path, monkeypatch):
+    """A signal that interrupts the process pool's start (the CLI turns SIGTERM into an exception) can
+    leave the pool unable to shut down cleanly (CPython then raises "cannot join thread before it is
+    started"); the campaign reports the signal's exception, not that RuntimeError, and the folder is
+    marked interrupted."""
+    import concurrent.futures as cf
+
+    def interrupted_submit(self, *args, **kwargs):
+        raise KeyboardInterrupt
+
+    def failing_shutdown(self, *args, **kwargs):
+        raise RuntimeError("cannot join thread before it is started")
+
+    monkeypatch.setattr(cf.ProcessPoolExecutor, "submit", interrupted_submit)
+    monkeypatch.setattr(cf.ProcessPoolExecutor, "shutdown", failing_shutdown)
+    with pytest.raises(KeyboardInterrupt):
+        _run(GaussianSpotFrames(seed=SEED), tmp_path / "out", workers=2)
+    assert json.loads((tmp_path / "out" / "manifest.json").read_text())["status"] == "interrupted"
