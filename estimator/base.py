@@ -108,6 +108,8 @@ class Flag(enum.IntFlag):
         total); the position returned is the window centre ``((W - 1) / 2, (H - 1) / 2)``. The MLE also
         sets it on a converged fit whose flux is below its detection threshold and then keeps the fitted
         position and its sigma (``estimator.mle``); on a window without signal it returns the centre.
+        ``net`` sets it where its thresholded start finds no pixel above the threshold and keeps the
+        network's position and sigma (the centre, sigma inf, only for a constant window).
     FALLBACK
         An iterative estimator diverged, left the window or produced an unphysical model; the position
         returned is its start (a centre of gravity).

@@ -13,7 +13,10 @@
 
 Positions are float64 except the network itself, which runs in float32
 (:class:`estimator.net.predict.NetPredictor`): its output is a correction of a few px at most, so float32
-rounding contributes ~1e-7 px. Every network returns the window centre for ``NO_SIGNAL`` windows.
+rounding contributes ~1e-7 px. The paper's networks return the window centre for ``NO_SIGNAL`` windows (no
+positive weight for the CoG); ``net`` flags a window whose start finds no pixel above its threshold
+``NO_SIGNAL`` and still locates the spot (:func:`estimator.net.predict.robust_positions`), and returns the
+centre only for a constant window.
 
 torch is imported when an estimator is constructed, not when this module is imported.
 """
@@ -66,7 +69,8 @@ class NetEstimator(Estimator):
     Notes
     -----
     Windows must be 32 x 32 photo-electrons (the data set's); ``priors=None`` means a zero prior (the
-    paper's uninformed ablation). ``NO_SIGNAL`` windows return the window centre (and an infinite sigma).
+    paper's uninformed ablation). ``NO_SIGNAL`` windows of the paper's design return the window centre; ``net``
+    keeps its position and sigma there unless the window is constant (centre, infinite sigma).
 
     Raises
     ------

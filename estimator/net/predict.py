@@ -159,11 +159,23 @@ def robust_positions(windows: Any, priors: Any, azimuth_rad: Any, pixels_per_lam
 
     Returns
     -------
-    xy : ``(B, 2)`` float64 window px ``start + offset - tilt`` (the window centre where ``NO_SIGNAL``).
-    sigma_xy : ``(B, 2)`` float64 px, the network's one-sigma per axis (inf where ``NO_SIGNAL``).
+    xy : ``(B, 2)`` float64 window px ``start + offset - tilt`` (the exact window centre for a constant
+        window).
+    sigma_xy : ``(B, 2)`` float64 px, the network's one-sigma per axis (inf for a constant window).
     flags : ``(B,)`` uint8 ``NO_SIGNAL`` (no pixel above the start's threshold), ``OUT_OF_RANGE``.
+
+    Notes
+    -----
+    A window with no pixel above the start's threshold (a spot at a peak SNR of 2-3) is flagged
+    ``NO_SIGNAL`` but keeps the network's position and sigma, as the MLE keeps a weakly significant fit:
+    its start is the window centre and its start features are 0, which is how such windows were labelled
+    in training (``estimator.net.data``), so the network locates the spot from the window itself. On the
+    faint test spots of the paper's set it does so to 0.5-1.1 px where the window centre was 4-5 px off
+    (docs/network.md). Only a constant window, where there is nothing to locate, returns the window
+    centre with an infinite sigma.
     """
     from estimator.base import Flag, validate_azimuth, window_centre
+    from estimator.classic import flat_flags
     from estimator.net.inputs import prepare
 
     windows, priors = check_inputs(windows, priors)
@@ -174,7 +186,8 @@ def robust_positions(windows: Any, priors: Any, azimuth_rad: Any, pixels_per_lam
     sigma = np.exp(np.clip(raw[:, 2:], np.log(1e-5), np.log(1e2)))
     flags = inputs.flags.copy()
     flags[out_of_range(inputs.condition, input_range)] |= np.uint8(Flag.OUT_OF_RANGE)
-    none = (flags & np.uint8(Flag.NO_SIGNAL)) != 0
-    xy[none] = window_centre(windows.shape)
-    sigma[none] = np.inf
+    flat = flat_flags(windows) != 0
+    flags[flat] |= np.uint8(Flag.NO_SIGNAL)
+    xy[flat] = window_centre(windows.shape)
+    sigma[flat] = np.inf
     return xy, sigma, flags

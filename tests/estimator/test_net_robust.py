@@ -154,6 +154,26 @@ def test_net_returns_the_centre_for_windows_without_signal(robust_run):
         assert np.all(np.isinf(res.sigma_xy))
 
 
+def test_net_locates_a_spot_whose_start_finds_no_pixel_above_threshold(robust_run):
+    """A window with no pixel above the start's 3-sigma threshold is flagged NO_SIGNAL but keeps the
+    network's own position (start = window centre, as in training) and a finite sigma."""
+    root, _ = robust_run
+    est = estimator.get("net", checkpoint=root / "run" / "best.pt", sigma_calibration="off")
+    rng = np.random.default_rng(5)
+    windows = 20.0 + rng.uniform(-1.0, 1.0, (3, 32, 32))  # border MAD sigma ~0.74: threshold ~22.2 > max
+    windows[:, 14:18, 12:16] += 0.8  # a faint blob off centre, still below the threshold
+    seidel = np.zeros((3, 5))
+    inputs = prepare(windows, seidel, np.zeros(3), P, start_input=False)
+    assert np.all(inputs.flags & Flag.NO_SIGNAL)
+    np.testing.assert_array_equal(inputs.start_xy, np.full((3, 2), 15.5))
+    res = est.estimate(windows, seidel)
+    assert np.all(res.flags & Flag.NO_SIGNAL)
+    assert np.all(np.isfinite(res.sigma_xy)) and np.all(res.sigma_xy > 0)
+    raw = NetPredictor(root / "run" / "best.pt").forward_prepared(inputs.windows, inputs.condition)
+    np.testing.assert_allclose(res.xy, 15.5 + raw[:, :2], atol=1e-9)
+    np.testing.assert_allclose(res.sigma_xy, np.exp(raw[:, 2:]), rtol=1e-9)
+
+
 @pytest.mark.parametrize("argument", ["windows", "priors"])
 def test_non_finite_inputs_raise_naming_the_argument_at_the_predictor(robust_run, argument):
     root, _ = robust_run
