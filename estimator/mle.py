@@ -52,6 +52,7 @@ it) for the still-active spots only, in float64 numpy arrays whatever the model'
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, ClassVar
 
@@ -86,8 +87,18 @@ __all__ = ["MaximumLikelihood", "MLEFit", "border_background", "without_signal",
 FORWARD_MODELS = ("full", "shift", "grid")
 #: Starting points (``MaximumLikelihood.start``): ``"model"`` takes the likelier of the model-corrected
 #: centroid (``"cog"``) and the template's cross-correlation peak (``"correlation"``); ``"atcog"`` and
-#: ``"windowed"`` start from that classic estimator's position (the window centre where it flags).
-START_POINTS = ("model", "cog", "correlation", "atcog", "windowed")
+#: ``"windowed"`` start from that classic estimator's position (the window centre where it flags);
+#: ``"net"`` from the shipped robust network's position at the spot's prior (``estimator.net``: trained on
+#: the data set's optics and 32 x 32 windows, which it needs).
+START_POINTS = ("model", "cog", "correlation", "atcog", "windowed", "net")
+
+
+@functools.lru_cache(maxsize=1)
+def _shipped_net() -> Any:
+    """The shipped ``net`` estimator of the ``"net"`` start, built once per process (torch loads then)."""
+    from estimator import get
+
+    return get("net")
 
 
 def without_signal(data: np.ndarray) -> np.ndarray:
@@ -276,6 +287,9 @@ class MaximumLikelihood(Estimator):
     def __post_init__(self) -> None:
         validate.choice("forward", self.forward, FORWARD_MODELS)
         validate.choice("start", self.start, START_POINTS)
+        if self.start == "net" and self.window != 32:
+            raise validate.fail("start", f"another start point than 'net' for a {self.window} px window (the network "
+                                "takes 32 x 32 windows)", self.start)
         for name, low_open in (("read_noise_e", False), ("gain_e_per_adu", True), ("xtol_px", True), ("ltol", True),
                                ("max_step_px", True), ("damping", True), ("margin_px", False), ("min_flux_sigma", False),
                                ("alias_tolerance", True), ("min_energy_fraction", False)):
@@ -353,7 +367,7 @@ class MaximumLikelihood(Estimator):
         s2 = self.read_noise_e ** 2
         counts = np.maximum(data + s2, 0.0)
         forward = self._forward(seidel, phi)
-        theta0, intensity, loglik = self._start(data, counts, forward)
+        theta0, intensity, loglik = self._start(data, counts, forward, seidel, phi)
         flags = np.zeros(b, dtype=np.uint8)
         problem = _LikelihoodProblem(self, forward, counts, intensity, s2)
         lo = np.array([-0.5 - self.margin_px, -0.5 - self.margin_px])
@@ -439,7 +453,7 @@ class MaximumLikelihood(Estimator):
             return GridForward(self._model, seidel, azimuth_rad)
         return FullForward(self._model, seidel, azimuth_rad)
 
-    def _start(self, data: np.ndarray, counts: np.ndarray, forward: Any):
+    def _start(self, data: np.ndarray, counts: np.ndarray, forward: Any, seidel: np.ndarray, phi: np.ndarray):
         """The starting point of every spot (``start``, module notes) with its model intensity and
         log-likelihood: of several candidates, the one with the highest likelihood."""
         b, h, w = data.shape
@@ -459,6 +473,8 @@ class MaximumLikelihood(Estimator):
 
             est = get(self.start).estimate(data)
             candidates.append(np.where((est.flags == 0)[:, None], est.xy, centre))
+        if self.start == "net":
+            candidates.append(_shipped_net().estimate(data, seidel, azimuth_rad=phi).xy)
         k = len(candidates)
         positions = np.clip(np.concatenate(candidates), [0.0, 0.0], [w - 1.0, h - 1.0])
         # Floor: one standard deviation of the window sum, so a faint or absent spot starts positive.

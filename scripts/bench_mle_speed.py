@@ -58,6 +58,7 @@ CONFIGS = {
     "start correlation": {"start": "correlation"},
     "start atcog": {"start": "atcog"},
     "start windowed": {"start": "windowed"},
+    "start net": {"start": "net"},
     "damping 1e-1": {"damping": 1e-1},
     "damping 1e-6": {"damping": 1e-6},
     "N 64": {"numerics": Numerics(pupil_samples=64)},

@@ -36,8 +36,8 @@ from estimator.evaluate import metrics
 from estimator.evaluate.timing import machine_info, set_threads, single_spot_rate, timed_estimate
 from simulator import validate
 
-__all__ = ["ABLATION", "bound_at_truth", "EvaluationSettings", "EvaluationResult", "PRIOR_REFERENCES", "GAMMAS", "ablation",
-           "build_estimators", "evaluate", "prior_users"]
+__all__ = ["ABLATION", "ABLATION_ROBUST", "ablation_pair", "bound_at_truth", "EvaluationSettings", "EvaluationResult",
+           "PRIOR_REFERENCES", "GAMMAS", "ablation", "build_estimators", "evaluate", "prior_users"]
 
 
 def prior_users() -> tuple[str, ...]:
@@ -60,8 +60,19 @@ PRIOR_REFERENCES: tuple[str, ...] = ("net-notoken",)
 network trained without the condition token must give the same row in every column."""
 
 ABLATION: tuple[str, str] = ("net-paper", "net-notoken")
-"""The conditioned network and the same network trained without the condition token (the real ablation):
-the shipped ``net-notoken`` is the paper's design without the token, so it is paired with ``net-paper``."""
+"""The conditioned network and the same network trained without the condition token (the real ablation)
+when ``net-notoken`` is of the paper's design: it is paired with ``net-paper``."""
+
+ABLATION_ROBUST: tuple[str, str] = ("net", "net-notoken")
+"""The pair when ``net-notoken`` is of the robust design (``--design robust --no-condition``): it is
+paired with ``net``."""
+
+
+def ablation_pair(ests: dict[str, Any]) -> tuple[str, str]:
+    """:data:`ABLATION_ROBUST` when the ``net-notoken`` among the built estimators ``ests`` is of the robust
+    design, else :data:`ABLATION`."""
+    predictor = getattr(ests.get("net-notoken"), "predictor", None)
+    return ABLATION_ROBUST if getattr(predictor, "design", None) == "robust" else ABLATION
 
 GAMMAS: tuple[float, ...] = (0.05, 0.1, 0.2)
 """Relative prior perturbations of the sensitivity table (paper eq. 8)."""
@@ -268,6 +279,7 @@ def evaluate(settings: EvaluationSettings, command: str = "",
     load0 = list(os.getloadavg()) if hasattr(os, "getloadavg") else None
     # Names and options first: an unknown estimator or a bad option is reported before any long work.
     ests, skipped = build_estimators(settings.estimators, config, settings.options)
+    pair = ablation_pair(ests)
 
     full = load_split(directory, settings.split)  # only the manifest's shards, each checked by sha256
     n_split = full["windows"].shape[0]
@@ -343,7 +355,7 @@ def evaluate(settings: EvaluationSettings, command: str = "",
         "pareto_front": front,
         "prior_sensitivity": sensitivity,
         "conditions": conditions,
-        "ablation": ablation(results, sensitivity),
+        "ablation": ablation(results, sensitivity, pair),
         "below_crlb": below,
         "wall_seconds": time.perf_counter() - t_start,
     }
@@ -354,8 +366,9 @@ def evaluate(settings: EvaluationSettings, command: str = "",
     return EvaluationResult(report, errors, snr, sigma_xy)
 
 
-def ablation(results: dict[str, Any], sensitivity: dict[str, Any]) -> dict[str, Any] | None:
-    """The condition token's contribution: :data:`ABLATION`'s two networks side by side.
+def ablation(results: dict[str, Any], sensitivity: dict[str, Any],
+             pair: tuple[str, str] = ABLATION) -> dict[str, Any] | None:
+    """The condition token's contribution: the two networks of ``pair`` (:func:`ablation_pair`) side by side.
 
     From the split's per-estimator ``results`` (overall and per SNR bin: RMSE, RMSE / CRLB and the ratio
     of the two networks' RMSEs) and, where the sensitivity subset ran them, the conditioned network with
@@ -363,20 +376,20 @@ def ablation(results: dict[str, Any], sensitivity: dict[str, Any]) -> dict[str, 
     "uninformed" reading of the zero prior against the network that never had one). ``None`` when either
     network was not run.
     """
-    with_token, without = ABLATION
+    with_token, without = pair
     if with_token not in results or without not in results:
         return None
     a, b = results[with_token], results[without]
 
-    def pair(x: dict, y: dict) -> dict[str, Any]:
+    def side_by_side(x: dict, y: dict) -> dict[str, Any]:
         ratio = y["rmse_px"] / x["rmse_px"] if x["rmse_px"] else None
         return {"n": x["n"], "crlb_px": x["crlb_px"],
                 with_token: {"rmse_px": x["rmse_px"], "rmse_over_crlb": x["rmse_over_crlb"]},
                 without: {"rmse_px": y["rmse_px"], "rmse_over_crlb": y["rmse_over_crlb"]},
                 "rmse_ratio_without_over_with": ratio}
 
-    out: dict[str, Any] = {"estimators": list(ABLATION), "overall": pair(a, b),
-                           "by_snr_bin": [pair(x, y) | {"snr_db_lo": x["snr_db_lo"], "snr_db_hi": x["snr_db_hi"]}
+    out: dict[str, Any] = {"estimators": list(pair), "overall": side_by_side(a, b),
+                           "by_snr_bin": [side_by_side(x, y) | {"snr_db_lo": x["snr_db_lo"], "snr_db_hi": x["snr_db_hi"]}
                                           for x, y in zip(a["by_snr_bin"], b["by_snr_bin"])]}
     sens = sensitivity.get("estimators", {})
     if with_token in sens and without in sens:
@@ -400,7 +413,7 @@ def _prior_sensitivity(ests: dict, data: dict, sigma_xy: np.ndarray, settings: E
                        edges: tuple[float, ...] = metrics.SNR_EDGES_DB) -> dict[str, Any]:
     users = [name for name in ests if PRIORS in getattr(type(ests[name]), "needs", frozenset())]
     if users:
-        users += [name for name in ests if name in PRIOR_REFERENCES]
+        users += [name for name in ests if name in PRIOR_REFERENCES and name not in users]
     if not users:
         return {"estimators": {}, "n": 0, "note": "no estimator that uses priors was run"}
     n = data["windows"].shape[0]

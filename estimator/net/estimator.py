@@ -191,13 +191,24 @@ class PaperNetEstimator(NetEstimator):
 @register("net-notoken")
 @dataclasses.dataclass(frozen=True)
 class NoTokenNetEstimator(NetEstimator):
-    """The same network trained without the condition token (ablation): ``CoG - bias(window)``; the
-    priors are validated and ignored. Default checkpoint ``estimator/net/checkpoints/net-notoken.pt``."""
+    """A network trained without the condition token (ablation). Of the robust design (``doublespot train
+    --design robust --no-condition``): ``start + offset(window, levels, start) - tilt``, the tilt's exact
+    shift taken from the prior's S5 as ``net`` does (the shift is not the token) and the other four terms
+    ignored. Of the paper's design: ``CoG - bias(window)``, the priors validated and ignored. Default
+    checkpoint ``estimator/net/checkpoints/net-notoken.pt``."""
 
-    needs: ClassVar[frozenset[str]] = frozenset({AZIMUTH})  # the priors are ignored
+    needs: ClassVar[frozenset[str]] = frozenset({PRIORS, AZIMUTH})  # the robust design's tilt shift
 
     checkpoint: str | Path = DEFAULT_CHECKPOINTS["net-notoken"]
 
     conditioned: ClassVar[bool] = False
     design: ClassVar[str | None] = None
     train_flags: ClassVar[str] = " --no-condition"
+
+    def _estimate_local_at_azimuth(self, windows: np.ndarray, priors: np.ndarray | None,
+                                   azimuth_rad: np.ndarray | None) -> Estimate:
+        """The paper design's ablation ignores the prior, so it takes spots at any azimuth; the robust one
+        takes the prior's tilt at its azimuth (:meth:`NetEstimator._estimate_local_at_azimuth`)."""
+        if self._predictor.design != "robust":
+            priors = None
+        return super()._estimate_local_at_azimuth(windows, priors, azimuth_rad)

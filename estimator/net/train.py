@@ -254,12 +254,16 @@ def initial_state(config: TrainConfig) -> tuple[dict[str, Any], TrainConfig]:
         raise ValueError(f"TrainConfig.init_checkpoint: {error}") from error
     net = NetConfig.from_dict(state["net_config"])
     rates = {k: getattr(config.net, k) for k in DROPOUT_FIELDS}
-    # A robust network may gain the start input on top of the checkpoint's (see widened_state).
+    # A robust network may gain the start input on top of the checkpoint's, and a conditioned robust
+    # network may lose its condition token (the ablation fine-tuned from it; see widened_state).
     widen = {"start_input": config.net.start_input} if net.design == "robust" and not net.start_input else {}
+    if net.design == "robust" and net.condition and not config.net.condition:
+        widen["condition"] = False
     if replace(net, **rates, **widen) != config.net:
         raise ValueError(f"TrainConfig.net = {config.net!r}: the init checkpoint {str(path)!r} holds {net!r} "
-                         "(pass --no-condition exactly when it was trained without the condition token; "
-                         "dropout rates may differ, and --start-input may be added to a robust network)")
+                         "(pass --no-condition when it was trained without the condition token; dropout rates "
+                         "may differ, --start-input may be added to a robust network and --no-condition may "
+                         "drop a robust network's condition token)")
     return state, replace(config, init_sha256=digest)
 
 
@@ -372,9 +376,13 @@ def widened_state(state: dict[str, torch.Tensor], model: torch.nn.Module) -> dic
     """``state`` (an ``--init`` checkpoint's weights) for ``model``, whose level projection may take more
     inputs than the checkpoint's (``NetConfig.start_input`` added to a network without it): the new input
     columns start at 0, so the widened network computes what the checkpoint did until training moves them.
-    Any other difference of shape raises, naming the tensor."""
+    A ``model`` without the condition token (``--no-condition`` from a conditioned robust network) drops
+    the checkpoint's condition projection; every other weight is kept. Any other difference of shape
+    raises, naming the tensor."""
     target = model.state_dict()
     out = dict(state)
+    if not any(k.startswith("condition_projection.") for k in target):
+        out = {k: v for k, v in out.items() if not k.startswith("condition_projection.")}
     key = "level_projection.weight"
     if key in out and key in target and out[key].shape != target[key].shape:
         old, new = out[key], target[key]

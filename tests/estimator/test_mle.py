@@ -219,3 +219,30 @@ def test_mle_with_auto_pupil_samples_picks_the_grid_its_prior_needs():
     result = auto.estimate(clean, seidel)
     assert auto.model.pupil_samples == 128 and "'auto' -> 128" in repr(auto.model)
     np.testing.assert_allclose(result.xy, truth, rtol=0, atol=1e-4)
+
+
+def test_every_start_point_reaches_the_same_fit(mle):
+    """The start only decides where the likelihood ascent begins: from each start point (``START_POINTS``,
+    the network's included, at a random azimuth) the fits of well-exposed noisy spots agree to far below
+    their sigma."""
+    from estimator.mle import START_POINTS
+
+    rng = np.random.default_rng(21)
+    seidel = rng.uniform(-2.0, 2.0, (4, 5))
+    phi = rng.uniform(-math.pi, math.pi, 4)
+    truth = 15.5 + rng.uniform(-2.0, 2.0, (4, 2))
+    windows = noisy(5e3 * mle.model(seidel, truth, azimuth_rad=phi) + 5.0, rng)
+    reference = mle.estimate(windows, seidel, azimuth_rad=phi)
+    assert not reference.flags.any()
+    for start in START_POINTS:
+        fit = dataclasses.replace(mle, start=start, ltol=1e-9).fit(windows, seidel, azimuth_rad=phi)
+        assert np.linalg.norm(fit.start[:, :2] - truth, axis=1).max() < 1.5, start
+        np.testing.assert_allclose(fit.theta[:, :2], reference.xy, atol=0.05 * reference.sigma_xy.min(),
+                                   err_msg=start)
+
+
+def test_net_start_needs_the_network_s_window():
+    from simulator import validate
+
+    with pytest.raises(validate.UsageError, match="start = 'net'.*32 x 32"):
+        MaximumLikelihood(window=16, start="net")

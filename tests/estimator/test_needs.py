@@ -19,7 +19,7 @@ EXPECTED = {
     "cog": set(), "tcog": set(), "atcog": set(), "iwcog": set(), "gfit": set(), "windowed": set(),
     "mle": {PRIORS, AZIMUTH, OPTICS, NOISE},
     "atcog-mc": {PRIORS, AZIMUTH, OPTICS}, "windowed-mc": {PRIORS, AZIMUTH, OPTICS}, "gfit-mc": {PRIORS, AZIMUTH, OPTICS},
-    "net": {PRIORS, AZIMUTH}, "net-paper": {PRIORS, AZIMUTH}, "net-notoken": {AZIMUTH},
+    "net": {PRIORS, AZIMUTH}, "net-paper": {PRIORS, AZIMUTH}, "net-notoken": {PRIORS, AZIMUTH},
 }
 
 FM = ForwardModel(pixels_per_lambda_f_over_d=2.0, w0_over_r=0.5, window=24, numerics=Numerics(pupil_samples=80),

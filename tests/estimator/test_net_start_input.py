@@ -81,6 +81,38 @@ def test_widened_init_computes_what_the_checkpoint_did():
     assert not torch.allclose(moved, out_b)
 
 
+def test_init_without_the_condition_token_keeps_every_other_weight():
+    """``--no-condition`` from a conditioned robust network (the robust design's ablation): the condition
+    projection is dropped, every other weight is the checkpoint's."""
+    torch.manual_seed(0)
+    full = AberrationConditionedNet(NetConfig(**{**TINY.to_dict(), "start_input": True}), NORM)
+    ablated = AberrationConditionedNet(NetConfig(**{**TINY.to_dict(), "start_input": True, "condition": False}),
+                                       NORM)
+    state = widened_state(full.state_dict(), ablated)
+    assert not any(k.startswith("condition_projection.") for k in state)
+    ablated.load_state_dict(state)
+    for name, value in ablated.state_dict().items():
+        torch.testing.assert_close(value, full.state_dict()[name], rtol=0, atol=0)
+
+
+def test_init_config_check_allows_dropping_the_token_of_a_robust_network_only(tmp_path):
+    from estimator.net.train import TrainConfig, initial_state
+
+    robust = NetConfig(**{**TINY.to_dict(), "start_input": True})
+    path = _checkpoint(tmp_path, robust)
+    ablation = NetConfig(**{**robust.to_dict(), "condition": False})
+    _, config = initial_state(TrainConfig(data_dir=tmp_path, out_dir=tmp_path / "run", net=ablation,
+                                        init_checkpoint=path))
+    assert config.init_sha256 is not None
+    paper = tmp_path / "paper"
+    paper.mkdir()
+    paper_path = _checkpoint(paper, NetConfig(conv_channels=(4, 4, 8, 8, 8, 8), head_widths=(16, 8)))
+    with pytest.raises(ValueError, match="no-condition"):
+        initial_state(TrainConfig(data_dir=tmp_path, out_dir=tmp_path / "run",
+                                net=NetConfig(conv_channels=(4, 4, 8, 8, 8, 8), head_widths=(16, 8),
+                                              condition=False), init_checkpoint=paper_path))
+
+
 def test_widened_state_refuses_other_shape_changes():
     narrow = AberrationConditionedNet(TINY, NORM)
     other = AberrationConditionedNet(NetConfig(**{**TINY.to_dict(), "head_widths": (16, 4)}), NORM)
@@ -116,3 +148,33 @@ def test_predictor_and_onnx_feed_the_start_to_a_start_input_network(tmp_path):
     assert runner.start_input
     check = robust_parity(predictor.model, runner, windows, priors, 0.3)
     assert check["ok"], check
+
+
+def test_robust_notoken_takes_only_the_prior_s_tilt(tmp_path):
+    """net-notoken of the robust design: the other four terms of the prior change nothing; the tilt moves
+    the position by its exact shift, as in ``net``. The evaluation pairs it with ``net``."""
+    import estimator
+    from estimator.evaluate.runner import ABLATION, ABLATION_ROBUST, ablation_pair
+    from estimator.net.inputs import tilt_shift_px
+
+    path = _checkpoint(tmp_path, NetConfig(**{**TINY.to_dict(), "start_input": True, "condition": False}))
+    est = estimator.get("net-notoken", checkpoint=path)
+    windows, priors = _windows(6, seed=7)
+    phi = np.linspace(-2.0, 2.0, 6)
+    base = est.estimate(windows, priors, azimuth_rad=phi)
+    other = priors.copy()
+    other[:, :4] = np.random.default_rng(8).uniform(-3, 3, (6, 4))
+    np.testing.assert_array_equal(est.estimate(windows, other, azimuth_rad=phi).xy, base.xy)
+    tilted = priors.copy()
+    tilted[:, 4] += 0.7
+    shift = tilt_shift_px(tilted, phi, 1.5) - tilt_shift_px(priors, phi, 1.5)
+    np.testing.assert_allclose(est.estimate(windows, tilted, azimuth_rad=phi).xy, base.xy - shift, atol=1e-9)
+    assert ablation_pair({"net-notoken": est}) == ABLATION_ROBUST
+    paper = tmp_path / "paper"
+    paper.mkdir()
+    paper_est = estimator.get("net-notoken", checkpoint=_checkpoint(paper, NetConfig(
+        conv_channels=(4, 4, 8, 8, 8, 8), head_widths=(16, 8), condition=False)))
+    assert ablation_pair({"net-notoken": paper_est}) == ABLATION == ablation_pair({})
+    # the paper design's ablation ignores the prior, so it takes any azimuth
+    np.testing.assert_array_equal(paper_est.estimate(windows, priors, azimuth_rad=phi).xy,
+                                  paper_est.estimate(windows, None).xy)
