@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import estimator
-from estimator.net.estimator import DEFAULT_CHECKPOINTS
+from estimator.net.estimator import CHECKPOINT_DIR, DEFAULT_CHECKPOINTS
 
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"
 PINS = json.loads((FIXTURES / "pinned-accuracy.json").read_text())
@@ -22,14 +22,15 @@ PINS = json.loads((FIXTURES / "pinned-accuracy.json").read_text())
 @pytest.mark.parametrize("name", sorted(PINS["estimators"]))
 def test_shipped_checkpoint_keeps_its_pinned_accuracy(name):
     pin = PINS["estimators"][name]
-    path = DEFAULT_CHECKPOINTS[name]
+    path = CHECKPOINT_DIR / pin["checkpoint"]
     digest = hashlib.sha256(path.read_bytes()).hexdigest()
     assert digest == pin["sha256"], (f"{path} changed since it was pinned; if on purpose, rerun "
                                      "`python scripts/pin_checkpoints.py`")
     with np.load(FIXTURES / PINS["fixtures"][pin["fixture"]]) as f:
         data = {k: f[k] for k in f.files}
     assert data["windows"].shape == (PINS["n"], 32, 32)
-    res = estimator.get(name).estimate(data["windows"], data["seidel"], azimuth_rad=data.get("azimuth_rad"))
+    est = estimator.get(pin.get("estimator", name), checkpoint=path)
+    res = est.estimate(data["windows"], data["seidel"], azimuth_rad=data.get("azimuth_rad"))
     rmse = float(np.sqrt(np.mean(((res.xy - data["truth_xy"]) ** 2).sum(axis=1))))
     assert abs(rmse / pin["rmse_px"] - 1) <= PINS["tolerance_relative"], (name, rmse, pin["rmse_px"])
     # the recorded figure is an honest one: not below the bound of the same spots
@@ -37,6 +38,7 @@ def test_shipped_checkpoint_keeps_its_pinned_accuracy(name):
 
 
 def test_every_shipped_network_is_pinned():
-    assert set(PINS["estimators"]) == {n for n in DEFAULT_CHECKPOINTS}
-    for name in DEFAULT_CHECKPOINTS:
-        assert name in estimator.names()
+    """Every shipped file is pinned, the registered names' defaults under their names."""
+    assert {pin["checkpoint"] for pin in PINS["estimators"].values()} == {p.name for p in CHECKPOINT_DIR.glob("*.pt")}
+    for name, path in DEFAULT_CHECKPOINTS.items():
+        assert name in estimator.names() and PINS["estimators"][name]["checkpoint"] == path.name
