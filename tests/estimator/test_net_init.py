@@ -75,6 +75,7 @@ def test_init_run_starts_from_the_given_weights_and_normalisation(dataset, init_
     start = json.loads((tmp_path / "ft" / LOG).read_text().splitlines()[0])
     init_model = AberrationConditionedNet(TINY, INIT_NORMALISATION)
     init_model.load_state_dict(load_checkpoint(init_checkpoint)["model"])
+    init_model = init_model.to(memory_format=torch.channels_last)   # the layout training runs in on the CPU
     # The run's first forward pass (validation RMSE before any step) is the init model's, bit for bit.
     assert start["init_val_rmse_px"] == rmse_px(init_model, load_split(dataset, "val"))
     assert start["normalisation"] == INIT_NORMALISATION.to_dict()
