@@ -1,0 +1,114 @@
+#!/usr/bin/env python
+"""Where a network's squared error sits: the share carried by its worst spots in one SNR range, and who they are.
+
+For the test spots of a data set with peak SNR in ``[--snr-min, --snr-max)`` dB, prints the RMS and median
+error of the estimator's position, the share of the summed squared error carried by the worst 0.1 / 0.5 /
+1 / 2 / 5 % of the spots with the RMS of the rest, the RMS against the bound per quartile of the prior's
+norm ``|S|``, and the worst ``--show`` spots (error, sigma, largest ``|S_i|``, offset of the truth from the
+window centre). A median
+near the bound with an RMS far above it means a heavy tail, not a uniformly imprecise estimator.
+
+    python scripts/net_tail_check.py [--data data/ds-ext150k] [--snr-min 30] [--snr-max 100] [--n 3000]
+        [--estimator net] [--set net.checkpoint=PATH] [--show 10]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+SHARES = (0.001, 0.005, 0.01, 0.02, 0.05)
+
+
+def tail_shares(squared: "np.ndarray", shares=SHARES) -> list[tuple[float, float, float]]:  # noqa: F821
+    """``(fraction, share of the summed squared error, RMS of the rest)`` for the worst ``fraction`` of spots."""
+    import numpy as np
+
+    order = np.sort(squared)[::-1]
+    total = order.sum()
+    out = []
+    for q in shares:
+        k = max(1, int(round(q * len(order))))
+        rest = order[k:]
+        out.append((q, float(order[:k].sum() / total), float(np.sqrt(rest.mean())) if rest.size else float("nan")))
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--data", default="data/ds-ext150k", help="data set folder (default data/ds-ext150k)")
+    parser.add_argument("--snr-min", type=float, default=30.0, help="lowest peak SNR, dB (default 30)")
+    parser.add_argument("--snr-max", type=float, default=100.0, help="peak SNR below this, dB (default 100)")
+    parser.add_argument("--n", type=int, default=3000, help="at most this many spots (default 3000)")
+    parser.add_argument("--estimator", default="net", help="registered estimator (default net)")
+    parser.add_argument("--set", action="append", default=[], metavar="NAME.KEY=VALUE",
+                        help="estimator option, e.g. net.checkpoint=runs/net/best.pt (repeatable)")
+    parser.add_argument("--show", type=int, default=10, help="worst spots listed (default 10)")
+    args = parser.parse_args(argv)
+    if not args.snr_min < args.snr_max:
+        parser.error(f"--snr-min {args.snr_min:g} must be below --snr-max {args.snr_max:g}")
+    if args.n < 10:
+        parser.error(f"--n {args.n}: must be >= 10")
+
+    import numpy as np
+
+    import estimator
+    from estimator.evaluate.cli import parse_overrides
+    from estimator.evaluate.conditions import dataset_config
+    from estimator.evaluate.runner import bound_at_truth
+    from simulator.dataset.generate import spot_model
+    from simulator.dataset.model import Dataset
+
+    options = parse_overrides(args.set).get(args.estimator, {})
+    est = estimator.get(args.estimator, **options)
+    data = Dataset.open(args.data)  # every shard below is read through its manifest and checked by sha256
+    keys = ("windows", "seidel", "truth_xy", "snr_db", "signal_e", "background_e", "read_noise_e", "azimuth_rad")
+    parts: dict[str, list] = {k: [] for k in keys}
+    for entry in data.entries("test"):
+        shard = data.load_shard(entry)
+        keep = (shard["snr_db"] >= args.snr_min) & (shard["snr_db"] < args.snr_max)
+        for k in keys:
+            if k in shard:
+                parts[k].append(shard[k][keep])
+        if sum(len(w) for w in parts["windows"]) >= args.n:
+            break
+    spots = {k: np.concatenate(v)[:args.n] for k, v in parts.items() if v}
+    if len(spots.get("windows", ())) == 0:
+        parser.error(f"no test spot of {args.data} between {args.snr_min:g} and {args.snr_max:g} dB")
+    azimuth = spots.get("azimuth_rad")
+    result = est.estimate(spots["windows"].astype(np.float64), spots["seidel"], azimuth_rad=azimuth)
+    err = result.xy - spots["truth_xy"]
+    squared = (err ** 2).sum(axis=1)
+    sigma = bound_at_truth(spots, spot_model(dataset_config(dict(data.manifest.config))))
+    crlb = float(np.sqrt((sigma ** 2).sum(axis=1).mean()))
+    rms = float(np.sqrt(squared.mean()))
+    print(f"{args.estimator} on {len(squared)} test spots of {args.data}, {args.snr_min:g}-{args.snr_max:g} dB: "
+          f"RMS {rms:.4f} px ({rms / crlb:.2f} x the bound {crlb:.4f} px), median error {np.median(np.sqrt(squared)):.4f} px")
+    print("| worst | share of the squared error | RMS of the rest px | rest / bound |")
+    print("|---|---|---|---|")
+    for q, share, rest in tail_shares(squared):
+        print(f"| {100 * q:g} % | {share:.3f} | {rest:.4f} | {rest / crlb:.2f} |")
+    norm = np.linalg.norm(spots["seidel"], axis=1)
+    edges = np.quantile(norm, [0.0, 0.25, 0.5, 0.75, 1.0])
+    print("| quartile of the prior's norm |S| (rad) | spots | RMS px | RMS / their bound | share of the squared error |")
+    print("|---|---|---|---|---|")
+    for k in range(4):
+        mask = (norm >= edges[k]) & ((norm < edges[k + 1]) if k < 3 else (norm <= edges[k + 1]))
+        part = float(np.sqrt(squared[mask].mean()))
+        bound = float(np.sqrt((sigma[mask] ** 2).sum(axis=1).mean()))
+        print(f"| {edges[k]:.1f}-{edges[k + 1]:.1f} | {int(mask.sum())} | {part:.4f} | {part / bound:.2f} | "
+              f"{squared[mask].sum() / squared.sum():.2f} |")
+    print(f"worst {args.show}: error px | sigma x, y px | largest |S_i| rad | truth - centre px | flags")
+    centre = (spots["windows"].shape[-1] - 1) / 2.0
+    for i in np.argsort(-squared)[:args.show]:
+        s = "-" if result.sigma_xy is None else f"{result.sigma_xy[i, 0]:.3f}, {result.sigma_xy[i, 1]:.3f}"
+        off = spots["truth_xy"][i] - centre
+        print(f"{np.sqrt(squared[i]):.3f} | {s} | {np.abs(spots['seidel'][i]).max():.1f} | "
+              f"({off[0]:+.1f}, {off[1]:+.1f}) | {int(result.flags[i])}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,21 @@
+"""scripts/net_tail_check.py: the tail shares it prints."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "net_tail_check.py"
+
+
+def test_tail_shares_of_one_outlier_among_equal_errors():
+    spec = importlib.util.spec_from_file_location("net_tail_check", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    squared = np.ones(1000)
+    squared[17] = 1000.0                                   # one spot carries half the squared error
+    (q, share, rest), *_ = module.tail_shares(squared, (0.001, 0.01))
+    assert q == 0.001 and np.isclose(share, 1000 / 1999) and rest == 1.0
+    q, share, rest = module.tail_shares(squared, (0.01,))[0]
+    assert np.isclose(share, (1000 + 9) / 1999) and rest == 1.0
