@@ -178,3 +178,15 @@ def test_robust_notoken_takes_only_the_prior_s_tilt(tmp_path):
     # the paper design's ablation ignores the prior, so it takes any azimuth
     np.testing.assert_array_equal(paper_est.estimate(windows, priors, azimuth_rad=phi).xy,
                                   paper_est.estimate(windows, None).xy)
+
+
+def test_robust_notoken_exports_to_onnx_with_parity(tmp_path):
+    from estimator.net.onnx_export import OnnxPredictor, export_checkpoint, robust_parity
+
+    path = _checkpoint(tmp_path, NetConfig(**{**TINY.to_dict(), "start_input": True, "condition": False}))
+    predictor = NetPredictor(path)
+    runner = OnnxPredictor(export_checkpoint(path, tmp_path / "net-notoken.onnx"))
+    assert runner.condition is False and runner.start_input
+    windows, priors = _windows(16, seed=9)
+    check = robust_parity(predictor.model, runner, windows, priors, 1.1)
+    assert check["ok"], check
