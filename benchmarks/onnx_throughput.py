@@ -20,7 +20,7 @@ import numpy as np
 import torch
 
 from benchmarks.harness import load_average, machine_record, time_calls, write_report
-from estimator.net.model import N_CONDITION_ROBUST, N_SEIDEL, AberrationConditionedNet
+from estimator.net.model import N_ABERRATION, N_CONDITION_ROBUST, AberrationConditionedNet, condition_width
 from estimator.net.onnx_export import (
     ONNX_OPSET,
     PARITY_ATOL_PX,
@@ -78,12 +78,16 @@ def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, b
     for t in threads:
         if t < 1:
             raise ValueError(f"threads: {t} must be >= 1")
-    net = copy.deepcopy(model).to("cpu").eval()
-    width = N_CONDITION_ROBUST if net.config.design == "robust" else N_SEIDEL
+    # The layout NetPredictor runs the network in on the CPU (channels last).
+    net = copy.deepcopy(model).to("cpu").eval().to(memory_format=torch.channels_last)
+    width = condition_width(net.config)
     windows, priors = random_inputs(max(batches), rng)
-    if width != N_SEIDEL:  # the robust graph's condition: six aberration components and two level features
-        priors = np.concatenate([rng.uniform(-np.pi, np.pi, (max(batches), width - 2)),
-                                 rng.uniform(-2.0, 0.0, (max(batches), 2))], axis=1)
+    if net.config.design == "robust":
+        # six aberration components, two level features and, with start_input, the start's two features
+        parts = [rng.uniform(-np.pi, np.pi, (max(batches), N_ABERRATION)), rng.uniform(-2.0, 0.0, (max(batches), 2))]
+        if width > N_CONDITION_ROBUST:
+            parts.append(rng.uniform(-0.5, 0.5, (max(batches), width - N_CONDITION_ROBUST)))
+        priors = np.concatenate(parts, axis=1)
     saved = torch.get_num_threads()
     records = []
     try:

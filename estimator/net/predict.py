@@ -87,8 +87,8 @@ class NetPredictor:
         self.batch_size = batch_size
         self.model = model_from_checkpoint(state).to(self.device).eval()
         if self.device.type == "cpu":
-            # oneDNN's convolutions run faster on the channels-last layout (measured 1.45x on 1,024 windows on
-            # 2 cores; the outputs agree with the default layout to 6e-6 px, float32 summation order).
+            # oneDNN's convolutions run faster on the channels-last layout; the outputs differ from the default
+            # layout's by float32 summation order only (docs/network.md gives the evaluation's rates).
             self.model = self.model.to(memory_format=torch.channels_last)
         self.condition = self.model.config.condition
         self.design: str = self.model.config.design

@@ -430,8 +430,8 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
     torch.manual_seed(config.seed)
     model = AberrationConditionedNet(config.net, normalisation).to(device)
     if device.type == "cpu":
-        # oneDNN's convolutions are faster on the channels-last layout (measured 1.16x a training step at
-        # batch 128 on 2 cores; NetPredictor uses it too).
+        # oneDNN's convolutions are faster on the channels-last layout (NetPredictor uses it too); the
+        # results differ from the default layout's by float32 summation order only.
         model = model.to(memory_format=torch.channels_last)
     if init is not None:
         model.load_state_dict(widened_state(init["model"], model))

@@ -86,3 +86,17 @@ def test_report_holds_parity_throughput_and_the_machine_before_and_after(tiny, t
     assert len(machine["load_average_before"]) == len(machine["load_average_after"]) == 3
     assert "load_average_1_5_15" not in machine
     assert "Model: tiny;" in throughput_markdown(report)
+
+
+@pytest.mark.parametrize("start_input", [False, True])
+def test_throughput_of_a_robust_network_feeds_its_whole_condition(tmp_path, start_input):
+    """The robust graph takes six aberration components, two level features and, with the start input,
+    two more: the benchmark builds that condition for either network."""
+    torch.manual_seed(1)
+    config = NetConfig(conv_channels=(4, 4, 8, 8, 8, 8), head_widths=(16, 8), design="robust",
+                       start_input=start_input, conv_dropout=0.0, head_dropout=0.0)
+    model = AberrationConditionedNet(config, NORM).eval()
+    path = export_onnx(model, tmp_path / "robust.onnx")
+    records = measure_throughput(model, path, batches=(1, 4), threads=(1,), rng=np.random.default_rng(0),
+                                 budget_s=0.02, min_calls=2, warmup=1)
+    assert len(records) == 4 and all(r["spots_per_s"] > 0 for r in records)
