@@ -2,12 +2,16 @@
 """The spot model against poppy's matrix Fourier transform: time per spot at a given centroid accuracy.
 
 Both compute the same physics from the same sampled pupil field (the data set's optics, p = 1.5,
-w0/R = 0.4, no stop, N = 128 pupil samples, Seidel uniform in +-4 pi at random azimuths, 32 x 32 windows,
-paraxial points within half a pixel of the window centre): doublespot's ``SpotModel`` (Dr.Jit, batched,
-2 x 2 Gauss-Legendre nodes per pixel, float32), the same transform with one kernel shared by the batch
-(``estimator.forward.ShiftForward``, numpy complex64, its set-up counted) and ``poppy.matrixDFT.matrix_dft`` (1.1.x, one spot per
-call, numpy float64 and complex128) on ``q x q`` sub-samples per pixel averaged to pixels, with the
-pupil field ``A exp(i Phi)`` built in numpy per spot (its cost counted: poppy's user builds it too). The
+w0/R = 0.4, no stop, Seidel uniform in +-4 pi at random azimuths, 32 x 32 windows, paraxial points within
+half a pixel of the window centre): doublespot's ``SpotModel`` (Dr.Jit, batched, 2 x 2 Gauss-Legendre
+nodes per pixel, float32) at N = 128 pupil samples, at its default numerics (N = 96, the data set's) and
+with ``pupil_samples="auto"`` (the smallest grid of the ladder that passes its alias check for these
+spots); the same transform with one kernel shared by the batch (``estimator.forward.ShiftForward``,
+numpy complex64, its set-up counted); and ``poppy.matrixDFT.matrix_dft`` (1.1.x, one spot per call,
+numpy float64 and complex128) at N = 128 (the configuration the project's target names) and N = 96, on
+``q x q`` sub-samples per pixel averaged to pixels, with the pupil field ``A exp(i Phi)`` built in numpy
+per spot (its cost counted: poppy's user builds it too). The report gives the ratio against poppy at
+N = 128 and, like for like, against poppy on the same pupil grid. The
 accuracy of each is its centroid's distance from that of a reference (``SpotModel`` with 256 pupil
 samples, 8 x 8 nodes, float64) of the same spot, and its largest pixel error over the peak. poppy's
 transform uses ``exp(+i ...)``; it is given the conjugate field, whose intensity is the same image.
@@ -34,7 +38,8 @@ from benchmarks.harness import Timer, load_average, machine_record, write_report
 from simulator.optics import Numerics, SpotModel  # noqa: E402
 from simulator.optics.pupil import make_pupil_grid, seidel_coefficients  # noqa: E402
 
-P, W0, WINDOW, N = 1.5, 0.4, 32, 128
+P, W0, WINDOW = 1.5, 0.4, 32
+POPPY_N = (128, 96)
 
 
 def centroids(images: np.ndarray) -> np.ndarray:
@@ -45,8 +50,11 @@ def centroids(images: np.ndarray) -> np.ndarray:
                     axis=1)
 
 
-def poppy_windows(matrix_dft, seidel: np.ndarray, azimuth: np.ndarray, centres: np.ndarray, q: int) -> np.ndarray:
-    """One spot per ``matrix_dft`` call on ``q x q`` sub-samples per pixel, averaged to pixels (midpoint rule)."""
+def poppy_windows(matrix_dft, seidel: np.ndarray, azimuth: np.ndarray, centres: np.ndarray, q: int,
+                  n: int) -> np.ndarray:
+    """One spot per ``matrix_dft`` call on an ``n``-sample pupil grid and ``q x q`` sub-samples per pixel,
+    averaged to pixels (midpoint rule)."""
+    N = n
     grid = make_pupil_grid(N, W0, False, Numerics().tail_amplitude)
     basis = grid.basis.reshape(8, N * N)
     coeffs = seidel_coefficients(seidel, azimuth)
@@ -82,15 +90,27 @@ def run(n: int, seed: int, qs: list[int]) -> dict:
         return {"centroid_err_max_px": float(err.max()), "centroid_err_rms_px": float(np.sqrt((err ** 2).mean())),
                 "pixel_err_max_over_peak": float(pix.max())}
 
-    model = SpotModel(P, W0, numerics=Numerics(pupil_samples=N, alias_tolerance=1e-4))
-    model(seidel, centres, azimuth)                                       # compile for this batch size
-    seconds = math.inf
-    for _ in range(3):
-        with Timer() as clock:
-            ours = model(seidel, centres, azimuth)
-        seconds = min(seconds, clock.wall_s)
-    rows = {"doublespot SpotModel (N 128, 2x2 Gauss-Legendre, float32, batched)":
-            {"us_per_spot": 1e6 * seconds / n, **accuracy(ours)}}
+    def timed_model(numerics: Numerics) -> tuple[SpotModel, float, np.ndarray]:
+        model = SpotModel(P, W0, numerics=numerics)
+        model(seidel, centres, azimuth)                                   # compile for this batch size
+        seconds = math.inf
+        for _ in range(3):
+            with Timer() as clock:
+                ours = model(seidel, centres, azimuth)
+            seconds = min(seconds, clock.wall_s)
+        return model, seconds, ours
+
+    rows = {}
+    # N 128 at the tolerance the reference needs; the default numerics (N 96, tolerance 1e-6) and "auto".
+    model, seconds, ours = timed_model(Numerics(pupil_samples=128, alias_tolerance=1e-4))
+    rows["doublespot SpotModel (N 128, 2x2 Gauss-Legendre, float32, batched)"] = {
+        "pupil_samples": 128, "us_per_spot": 1e6 * seconds / n, **accuracy(ours)}
+    _, s_default, default = timed_model(Numerics())
+    rows["doublespot SpotModel (default numerics: N 96, 2x2 Gauss-Legendre, float32, batched)"] = {
+        "pupil_samples": 96, "us_per_spot": 1e6 * s_default / n, **accuracy(default)}
+    auto_model, s_auto, auto = timed_model(Numerics(pupil_samples="auto"))
+    rows[f"doublespot SpotModel (pupil_samples='auto' -> N {auto_model.pupil_samples}, float32, batched)"] = {
+        "pupil_samples": auto_model.pupil_samples, "us_per_spot": 1e6 * s_auto / n, **accuracy(auto)}
     # The same transform with the kernel shared by the batch (the MLE's exact reference forward model).
     from estimator.forward import ShiftForward
 
@@ -102,15 +122,43 @@ def run(n: int, seed: int, qs: list[int]) -> dict:
         with Timer() as clock:
             fresh = ShiftForward(model, seidel, azimuth).value(idx, centres)
         seconds = min(seconds, clock.wall_s)
-    rows["doublespot ShiftForward (the same MFT, kernel shared by the batch, float32)"] = {
-        "us_per_spot": 1e6 * seconds / n, **accuracy(fresh)}
-    poppy_windows(matrix_dft, seidel[:2], azimuth[:2], centres[:2], qs[0])  # warm-up
-    for q in qs:
-        with Timer() as clock:
-            theirs = poppy_windows(matrix_dft, seidel, azimuth, centres, q)
-        rows[f"poppy matrix_dft (N 128, {q}x{q} sub-samples, float64, one spot per call)"] = {
-            "q": q, "us_per_spot": 1e6 * clock.wall_s / n, **accuracy(theirs)}
+    rows["doublespot ShiftForward (N 128, the same MFT, kernel shared by the batch, float32)"] = {
+        "pupil_samples": 128, "us_per_spot": 1e6 * seconds / n, **accuracy(fresh)}
+    poppy_windows(matrix_dft, seidel[:2], azimuth[:2], centres[:2], qs[0], POPPY_N[0])  # warm-up
+    for pn in POPPY_N:
+        for q in qs:
+            with Timer() as clock:
+                theirs = poppy_windows(matrix_dft, seidel, azimuth, centres, q, pn)
+            rows[f"poppy matrix_dft (N {pn}, {q}x{q} sub-samples, float64, one spot per call)"] = {
+                "poppy": True, "pupil_samples": pn, "q": q, "us_per_spot": 1e6 * clock.wall_s / n, **accuracy(theirs)}
     return {"n": n, "seed": seed, "rows": rows}
+
+
+def summary_lines(rows: dict, limit_px: float = 1e-4) -> list[str]:
+    """The ratios at ``<= limit_px`` centroid error: poppy's fastest at N 128 (the target's configuration)
+    and on each grid against the spot model's rows on the same grid."""
+    ours = {k: r for k, r in rows.items() if not r.get("poppy") and k.startswith("doublespot SpotModel")}
+    good = {k: r for k, r in rows.items() if r.get("poppy") and r["centroid_err_max_px"] <= limit_px}
+    ours_ok = {k: r for k, r in ours.items() if r["centroid_err_max_px"] <= limit_px}
+    if not ours_ok:
+        return [f"No doublespot row reaches <= {limit_px:g} px centroid error; see the table."]
+    fastest_key = min(ours_ok, key=lambda k: ours_ok[k]["us_per_spot"])
+    fastest = ours_ok[fastest_key]
+    out = []
+    for pn in POPPY_N:
+        theirs = [r for r in good.values() if r["pupil_samples"] == pn]
+        if not theirs:
+            out.append(f"- poppy at N {pn}: no sub-sampling here reaches <= {limit_px:g} px.")
+            continue
+        best = min(theirs, key=lambda r: r["us_per_spot"])
+        same = [r for r in ours_ok.values() if r["pupil_samples"] == pn]
+        line = (f"- poppy at N {pn}, its fastest at <= {limit_px:g} px ({best['q']}x{best['q']}, "
+                f"{best['us_per_spot']:.0f} us): {best['us_per_spot'] / fastest['us_per_spot']:.1f} x the spot "
+                f"model's fastest ({fastest_key.split('(')[1].split(',')[0]})")
+        if same:
+            line += f", {best['us_per_spot'] / min(r['us_per_spot'] for r in same):.1f} x the spot model on the same grid"
+        out.append(line + ".")
+    return [f"At <= {limit_px:g} px centroid error (each row's time per spot in the same process):"] + out
 
 
 def format_markdown(report: dict) -> str:
@@ -122,22 +170,12 @@ def format_markdown(report: dict) -> str:
              f"and after {report['load_after']}; poppy {report.get('poppy_version')}. Command: `{report['command']}`", "",
              "Centroid error: distance from the centroid of a reference (`SpotModel`, 256 pupil samples, 8x8 nodes, "
              "float64) of the same spot; pixel error: largest over the reference's peak, after matching the total.", "",
-             "| method | us per spot | x doublespot's time | centroid error max / rms px | pixel error / peak |",
+             "| method | us per spot | x SpotModel N 128's time | centroid error max / rms px | pixel error / peak |",
              "|---|---|---|---|---|"]
     for name, r in report["rows"].items():
         lines.append(f"| {name} | {r['us_per_spot']:.1f} | {r['us_per_spot'] / ours['us_per_spot']:.1f} | "
                      f"{r['centroid_err_max_px']:.1e} / {r['centroid_err_rms_px']:.1e} | {r['pixel_err_max_over_peak']:.1e} |")
-    good = [r for k, r in report["rows"].items() if "q" in r and r["centroid_err_max_px"] <= 1e-4]
-    lines.append("")
-    if good and ours["centroid_err_max_px"] <= 1e-4:
-        best = min(good, key=lambda r: r["us_per_spot"])
-        shift = next((r for k, r in report["rows"].items() if k.startswith("doublespot ShiftForward")), None)
-        lines.append(f"At <= 1e-4 px centroid error: poppy's fastest ({best['q']}x{best['q']}) takes "
-                     f"{best['us_per_spot'] / ours['us_per_spot']:.1f} times the spot model's time per spot"
-                     + (f" and {best['us_per_spot'] / shift['us_per_spot']:.1f} times the shared-kernel transform's."
-                        if shift else "."))
-    else:
-        lines.append("No poppy sampling here reaches <= 1e-4 px centroid error alongside doublespot's; see the table.")
+    lines += [""] + summary_lines(report["rows"])
     lines.append("")
     return "\n".join(lines)
 

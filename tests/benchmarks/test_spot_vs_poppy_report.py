@@ -1,0 +1,53 @@
+"""scripts/bench_spot_vs_poppy.py: the ratios its summary states, and the committed page is its writer's."""
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+SCRIPT = ROOT / "scripts" / "bench_spot_vs_poppy.py"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_spot_vs_poppy", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _row(us, err, n, poppy=False, q=None):
+    row = {"us_per_spot": us, "centroid_err_max_px": err, "centroid_err_rms_px": err / 2,
+           "pixel_err_max_over_peak": 1e-3, "pupil_samples": n}
+    return dict(row, poppy=True, q=q) if poppy else row
+
+
+def test_summary_takes_the_fastest_rows_within_the_limit_on_each_grid(bench):
+    rows = {
+        "doublespot SpotModel (N 128, x)": _row(500.0, 1e-6, 128),
+        "doublespot SpotModel (default numerics: N 96, x)": _row(300.0, 1e-6, 96),
+        "doublespot SpotModel (too coarse, x)": _row(10.0, 1e-3, 64),          # outside the limit: ignored
+        "poppy matrix_dft (N 128, 2x2)": _row(2500.0, 2e-4, 128, True, 2),      # outside the limit
+        "poppy matrix_dft (N 128, 4x4)": _row(4000.0, 6e-5, 128, True, 4),
+        "poppy matrix_dft (N 128, 8x8)": _row(6000.0, 1e-5, 128, True, 8),
+        "poppy matrix_dft (N 96, 4x4)": _row(3000.0, 6e-5, 96, True, 4),
+    }
+    lines = bench.summary_lines(rows)
+    assert "4x4, 4000 us): 13.3 x the spot model's fastest (default numerics: N 96), 8.0 x the spot model on the " \
+           "same grid." in lines[1]
+    assert "N 96" in lines[2] and "10.0 x the spot model's fastest" in lines[2]
+    assert lines[2].endswith("10.0 x the spot model on the same grid.")
+    rows["doublespot SpotModel (N 128, x)"]["centroid_err_max_px"] = 1.0
+    rows["doublespot SpotModel (default numerics: N 96, x)"]["centroid_err_max_px"] = 1.0
+    assert bench.summary_lines(rows)[0].startswith("No doublespot row reaches")
+
+
+def test_committed_page_is_the_writer_s(bench):
+    stem = ROOT / "docs" / "benchmarks" / "spot-vs-poppy"
+    if not stem.with_suffix(".json").is_file():
+        pytest.skip("no committed spot-vs-poppy.json")
+    report = json.loads(stem.with_suffix(".json").read_text())
+    assert bench.format_markdown(report) == stem.with_suffix(".md").read_text()
