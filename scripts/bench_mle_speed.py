@@ -201,6 +201,7 @@ def run_peer(spots: dict, n_peer: int) -> dict:
 
 
 PEER = "scipy least_squares Gaussian"
+DEFAULT_LAST = "default, timed again last"
 
 
 def format_markdown(report: dict) -> str:
@@ -221,6 +222,12 @@ def format_markdown(report: dict) -> str:
         lines.append(f"| {name} | {r['fits_per_s']:.1f} | {ratio} | {r.get('mean_iterations', float('nan')):.2f} | "
                      f"{r.get('start_rmse_px', float('nan')):.3f} | {r['worst_ratio'] or float('nan'):.3f} | "
                      f"{r['coverage_1sigma'] or float('nan'):.3f} | {r['unflagged']}/{r['n']} |")
+    peer_row = report["configs"].get(PEER, {})
+    if "fits_per_s_first" in peer_row:
+        lines += ["", f"The peer was timed first ({peer_row['fits_per_s_first']:.1f} fits/s) and last "
+                  f"({peer_row['fits_per_s_last']:.1f}), its ratio column uses the mean; the default was timed "
+                  f"first and again last ({report['configs'].get(DEFAULT_LAST, {}).get('fits_per_s', float('nan')):.1f} "
+                  "fits/s): the spread of each pair is the machine's speed drift over the run."]
     lat = report.get("single_spot")
     if lat:
         lines += ["", f"Single-spot latency of the default (one window per call, {lat['n']} calls): median "
@@ -297,11 +304,19 @@ def main(argv: list[str] | None = None) -> int:
     report = {"n": args.n, "seed": args.seed, "machine": machine, "load_before": machine["load_average_1_5_15"],
               "command": " ".join(["python scripts/bench_mle_speed.py"] + list(argv if argv is not None else sys.argv[1:])),
               "configs": {}}
+    # The peer is timed first and last and the default again at the end: the speed of a shared machine
+    # drifts during a run, and the two timings of each bracket the drift (the ratio uses their mean).
+    peer_first = run_peer(spots, min(args.peer_n, args.n)) if args.peer_n > 0 else None
     for name in names:
         report["configs"][name] = run_mle(CONFIGS[name], spots)
         print(f"{name}: {report['configs'][name].get('fits_per_s', 0.0):.1f} fits/s", flush=True)
-    if args.peer_n > 0:
-        report["configs"][PEER] = run_peer(spots, min(args.peer_n, args.n))
+    if "default" in names:
+        report["configs"][DEFAULT_LAST] = run_mle(CONFIGS["default"], spots)
+    if peer_first is not None:
+        peer = run_peer(spots, min(args.peer_n, args.n))
+        peer["fits_per_s_first"], peer["fits_per_s_last"] = peer_first["fits_per_s"], peer["fits_per_s"]
+        peer["fits_per_s"] = 0.5 * (peer_first["fits_per_s"] + peer["fits_per_s"])
+        report["configs"][PEER] = peer
     if args.single_n > 0:
         report["single_spot"] = single_spot_latency(spots, args.single_n)
     report["load_after"] = load_average()
