@@ -129,7 +129,11 @@ class TestEstimatorContract:
         if result.sigma_xy is not None:
             assert not np.isnan(result.sigma_xy).any()
         if case == "hot_pixel":
-            np.testing.assert_allclose(result.xy, [[9.0, 5.0]] * 3, atol=0.5)
+            # Within half a pixel of the hot pixel; a learned estimator's extrapolation (a single 1e6 e- pixel
+            # lies outside its training range) may miss by more, within 2 px, only when it says so.
+            err = np.abs(result.xy - [[9.0, 5.0]]).max(axis=1)
+            extrapolated = (result.flags & np.uint8(Flag.OUT_OF_RANGE)) != 0
+            assert np.all((err <= 0.5) | (extrapolated & (err <= 2.0))), (result.xy, result.flags)
 
     def test_float32_and_float64_windows_agree(self, name, spots):
         est = make(name)
