@@ -61,12 +61,17 @@ def main(argv: list[str] | None = None) -> int:
     from simulator.dataset.generate import spot_model
     from simulator.dataset.model import Dataset
 
-    options = parse_overrides(args.set).get(args.estimator, {})
-    est = estimator.get(args.estimator, **options)
-    data = Dataset.open(args.data)  # every shard below is read through its manifest and checked by sha256
+    try:  # bad names, options, checkpoints and data folders: one line, exit 2, before any work
+        options = parse_overrides(args.set).get(args.estimator, {})
+        est = estimator.get(args.estimator, **options)
+        data = Dataset.open(args.data)  # every shard below is read through its manifest and checked by sha256
+        entries = data.entries("test")
+    except (ValueError, OSError) as err:
+        print(f"net_tail_check: {err}", file=sys.stderr)
+        return 2
     keys = ("windows", "seidel", "truth_xy", "snr_db", "signal_e", "background_e", "read_noise_e", "azimuth_rad")
     parts: dict[str, list] = {k: [] for k in keys}
-    for entry in data.entries("test"):
+    for entry in entries:
         shard = data.load_shard(entry)
         keep = (shard["snr_db"] >= args.snr_min) & (shard["snr_db"] < args.snr_max)
         for k in keys:
