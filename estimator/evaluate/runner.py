@@ -37,13 +37,14 @@ from estimator.evaluate.timing import machine_info, set_threads, single_spot_rat
 from simulator import validate
 
 __all__ = ["ABLATION", "ABLATION_ROBUST", "ablation_pair", "bound_at_truth", "EvaluationSettings", "EvaluationResult",
-           "PRIOR_REFERENCES", "GAMMAS", "ablation", "build_estimators", "evaluate", "prior_users"]
+           "GAMMAS", "ablation", "build_estimators", "evaluate", "prior_users"]
 
 
 def prior_users() -> tuple[str, ...]:
     """Registered estimators whose answer depends on the Seidel prior: those whose class declares
-    ``PRIORS`` in ``Estimator.needs`` (``net-notoken`` ignores it by construction). Also readable as the
-    module attribute ``PRIOR_USERS``."""
+    ``PRIORS`` in ``Estimator.needs`` (``net-notoken`` among them: the robust design's takes the prior's
+    tilt; a paper-design checkpoint ignores the prior and gives the same row in every column of the
+    sensitivity table). Also readable as the module attribute ``PRIOR_USERS``."""
     import estimator
 
     return tuple(n for n in estimator.names() if PRIORS in estimator.needs_of(n))
@@ -54,10 +55,6 @@ def __getattr__(name: str) -> Any:
         return prior_users()
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
-
-PRIOR_REFERENCES: tuple[str, ...] = ("net-notoken",)
-"""Estimators run through the prior-sensitivity table as references although they take no prior: the
-network trained without the condition token must give the same row in every column."""
 
 ABLATION: tuple[str, str] = ("net-paper", "net-notoken")
 """The conditioned network and the same network trained without the condition token (the real ablation)
@@ -412,8 +409,6 @@ def _prior_sensitivity(ests: dict, data: dict, sigma_xy: np.ndarray, settings: E
                        perturb_priors: Callable, log: Callable[[str], None],
                        edges: tuple[float, ...] = metrics.SNR_EDGES_DB) -> dict[str, Any]:
     users = [name for name in ests if PRIORS in getattr(type(ests[name]), "needs", frozenset())]
-    if users:
-        users += [name for name in ests if name in PRIOR_REFERENCES and name not in users]
     if not users:
         return {"estimators": {}, "n": 0, "note": "no estimator that uses priors was run"}
     n = data["windows"].shape[0]
