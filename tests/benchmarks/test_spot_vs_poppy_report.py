@@ -1,22 +1,18 @@
 """scripts/bench_spot_vs_poppy.py: the ratios its summary states, and the committed page is its writer's."""
 from __future__ import annotations
 
-import importlib.util
 import json
 from pathlib import Path
 
 import pytest
+from script_module import load_script
 
 ROOT = Path(__file__).resolve().parents[2]
-SCRIPT = ROOT / "scripts" / "bench_spot_vs_poppy.py"
 
 
 @pytest.fixture(scope="module")
 def bench():
-    spec = importlib.util.spec_from_file_location("bench_spot_vs_poppy", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("bench_spot_vs_poppy")
 
 
 def _row(us, err, n, poppy=False, q=None):

@@ -1,23 +1,16 @@
 """scripts/net_symmetry_check.py: its eight window maps are exact symmetries of the spot model."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 import pytest
+from script_module import load_script
 
 from simulator.optics import SpotModel
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "net_symmetry_check.py"
 
 
 @pytest.fixture(scope="module")
 def sym():
-    spec = importlib.util.spec_from_file_location("net_symmetry_check", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("net_symmetry_check")
 
 
 def _forward_point(p: np.ndarray, mirror_x: bool, mirror_y: bool, swap: bool, size: int) -> np.ndarray:

@@ -1,18 +1,12 @@
 """scripts/net_tail_check.py: the tail shares it prints."""
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import numpy as np
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "net_tail_check.py"
+from script_module import load_script
 
 
 def test_tail_shares_of_one_outlier_among_equal_errors():
-    spec = importlib.util.spec_from_file_location("net_tail_check", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("net_tail_check")
     squared = np.ones(1000)
     squared[17] = 1000.0                                   # one spot carries half the squared error
     (q, share, rest), *_ = module.tail_shares(squared, (0.001, 0.01))

@@ -218,15 +218,12 @@ def test_a_campaign_of_another_scene_version_is_refused(campaign, tmp_path):
 
 def test_finetune_report_puts_before_and_after_side_by_side(campaign, tmp_path):
     """scripts/finetune_report.py on a work folder laid out as scripts/finetune_bench.sh leaves it."""
-    import importlib.util
+    from script_module import load_script
 
     assert net_buildable()
     from estimator.net.estimator import DEFAULT_CHECKPOINTS
 
-    script = SCENE.parents[1] / "scripts" / "finetune_report.py"
-    spec = importlib.util.spec_from_file_location("finetune_report", script)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    module = load_script("finetune_report")
     work = tmp_path / "work"
     common = ["spacing", str(campaign), "--scene", str(SCENE), "--no-figures"]
     assert main([*common, "--estimators", "cog,net", "--out", str(work / "before")]) == 0
