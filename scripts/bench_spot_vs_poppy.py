@@ -54,16 +54,15 @@ def poppy_windows(matrix_dft, seidel: np.ndarray, azimuth: np.ndarray, centres: 
                   n: int) -> np.ndarray:
     """One spot per ``matrix_dft`` call on an ``n``-sample pupil grid and ``q x q`` sub-samples per pixel,
     averaged to pixels (midpoint rule)."""
-    N = n
-    grid = make_pupil_grid(N, W0, False, Numerics().tail_amplitude)
-    basis = grid.basis.reshape(8, N * N)
+    grid = make_pupil_grid(n, W0, False, Numerics().tail_amplitude)
+    basis = grid.basis.reshape(8, n * n)
     coeffs = seidel_coefficients(seidel, azimuth)
     extent = grid.extent
     npix = WINDOW * q
     nlam_d = WINDOW * extent / P            # the window's width in lambda / D of the pupil array
     out = np.empty((seidel.shape[0], WINDOW, WINDOW))
     for k in range(seidel.shape[0]):
-        field = grid.amplitude * np.exp(1j * (coeffs[k] @ basis).reshape(N, N))
+        field = grid.amplitude * np.exp(1j * (coeffs[k] @ basis).reshape(n, n))
         # ADJUSTABLE centring: the optical axis sits at the array centre plus the offset (sub-samples).
         offset = ((centres[k, 1] - (WINDOW - 1) / 2.0) * q, (centres[k, 0] - (WINDOW - 1) / 2.0) * q)
         u = matrix_dft(np.conj(field), nlam_d, npix, offset=offset, centering="ADJUSTABLE")

@@ -37,25 +37,23 @@ SETS = {
 }
 
 
-def pins() -> dict[str, tuple[str, Path]]:
-    """``{pin name: (estimator name, checkpoint path)}`` for every shipped checkpoint (module notes)."""
+def pins() -> dict[str, tuple[str, Path, str]]:
+    """``{pin name: (estimator name, checkpoint path, fixture)}`` for every shipped checkpoint (module notes):
+    the fixture is ``ext`` for the robust design, ``paper`` for the paper's."""
     from estimator.net.estimator import CHECKPOINT_DIR, DEFAULT_CHECKPOINTS
     from estimator.net.predict import NetPredictor
 
-    out = {name: (name, path) for name, path in DEFAULT_CHECKPOINTS.items()}
-    for path in sorted(CHECKPOINT_DIR.glob("*.pt")):
-        if path.stem not in out:
-            predictor = NetPredictor(path)
-            name = "net-notoken" if not predictor.condition else "net" if predictor.design == "robust" else "net-paper"
-            out[path.stem] = (name, path)
+    defaults = {path: name for name, path in DEFAULT_CHECKPOINTS.items()}
+    others = [path for path in sorted(CHECKPOINT_DIR.glob("*.pt")) if path not in defaults]
+    out = {}
+    for path in [*defaults, *others]:
+        predictor = NetPredictor(path)
+        robust = predictor.design == "robust"
+        name = defaults.get(path) or ("net-notoken" if not predictor.condition else "net" if robust else "net-paper")
+        out[defaults.get(path, path.stem)] = (name, path, "ext" if robust else "paper")
     return out
 
 
-def fixture_of(path: Path) -> str:
-    """The fixture of a checkpoint: ``ext`` for the robust design, ``paper`` for the paper's."""
-    from estimator.net.predict import NetPredictor
-
-    return "ext" if NetPredictor(path).design == "robust" else "paper"
 KEYS = ("windows", "seidel", "truth_xy", "signal_e", "background_e", "read_noise_e", "snr_db")
 
 
@@ -103,8 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             "sets": {k: {kk: list(v) if isinstance(v, tuple) else v for kk, v in cfg.items()}
                      for k, cfg in SETS.items()},
             "estimators": {}}
-    for key, (est_name, path) in pins().items():
-        set_name = fixture_of(path)
+    for key, (est_name, path, set_name) in pins().items():
         row = pinned_row(est_name, path, fixtures[set_name], SETS[set_name])
         record["estimators"][key] = {"fixture": set_name, **row}
         print(f"{key:18s} on pin-{set_name}: RMSE {row['rmse_px']:.4f} px, RMSE/CRLB {row['rmse_over_crlb']:.3f}")
