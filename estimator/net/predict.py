@@ -173,10 +173,9 @@ def robust_positions(windows: Any, priors: Any, azimuth_rad: Any, pixels_per_lam
     A window with no pixel above the start's threshold (a spot at a peak SNR of 2-3) is flagged
     ``NO_SIGNAL`` but keeps the network's position and sigma, as the MLE keeps a weakly significant fit:
     its start is the window centre and its start features are 0, which is how such windows were labelled
-    in training (``estimator.net.data``), so the network locates the spot from the window itself. On the
-    faint test spots of the paper's set it does so to 0.5-1.1 px where the window centre was 4-5 px off
-    (docs/network.md). Only a constant window, where there is nothing to locate, returns the window
-    centre with an infinite sigma.
+    in training (``estimator.net.data``), so the network locates the spot from the window itself (what
+    that gains on the faint test spots: docs/network.md). Only a constant window, where there is nothing
+    to locate, returns the window centre with an infinite sigma.
     """
     from estimator.base import Flag, validate_azimuth, window_centre
     from estimator.classic import flat_flags
