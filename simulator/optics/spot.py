@@ -12,7 +12,7 @@ window holds its energy fraction.
 Algorithm: the pupil sum is separable in its kernel, ``U = K_y E K_x^T`` with
 ``K_x[j, m] = exp(-i pi u_m (X_j - c_x) / p)`` built per spot at the sub-pixel nodes ``X_j``; each spot
 costs four real (N x N)(N x Wq) and four (Wq x N)(N x Wq) products, batched with ``dr.matmul``.  The
-pixel integral is one more pair of products with the node-weight matrix.  Everything between the
+pixel integral is the node-weighted sum of each pixel's ``q x q`` nodes (``SpotModel._bin``).  Everything between the
 inputs and the intensity is Dr.Jit, hence differentiable (forward mode is used for the Jacobian).
 """
 from __future__ import annotations
@@ -146,9 +146,6 @@ class SpotModel:
             )
         nodes, weights = subpixel_nodes(nm.subpixel, nm.subpixel_rule)
         sample_x = (np.arange(self.window)[:, None] + nodes[None, :]).ravel()
-        bins = np.zeros((self.window, self.window * nm.subpixel))
-        for j in range(self.window):
-            bins[j, j * nm.subpixel:(j + 1) * nm.subpixel] = weights
         T = self._T
         np_dtype = np.float32 if nm.dtype == "float32" else np.float64
         n = nm.pupil_samples
@@ -159,7 +156,7 @@ class SpotModel:
             "_amp": T(np.ascontiguousarray(grid.amplitude.reshape(1, n * n), dtype=np_dtype)),
             "_coords": T(np.ascontiguousarray(grid.coords[None, None, :], dtype=np_dtype)),
             "_samples": T(np.ascontiguousarray(sample_x[None, :], dtype=np_dtype)),
-            "_bins": T(np.ascontiguousarray(bins, dtype=np_dtype)),
+            "_node_weights": [float(v) for v in weights.astype(np_dtype)],
             "_alias_check": AliasCheck(grid, tensor=T),
             # Image normalisation |U|^2 / ((2p)^2 int |E|^2) with U's Riemann weight step^2 folded in.
             "_norm": grid.step ** 4 / ((2.0 * p) ** 2 * grid.energy),
@@ -226,8 +223,19 @@ class SpotModel:
         return (u_re * u_re + u_im * u_im) * self._norm
 
     def _bin(self, samples):
-        dr = self._dr
-        return dr.matmul(dr.matmul(self._bins, samples), self._bins, Bt=True)
+        """Pixel integral of the node samples (B, Wq, Wq) -> (B, W, W): the node-weighted sum of each
+        pixel's ``q x q`` nodes, rows first, one fused multiply-add per node in order.  These are the
+        nonzero terms, in the same order, of the banded product ``Bq S Bq^T`` with the (W, Wq)
+        node-weight matrix that this replaced: the pixels are the same bit for bit (tested), at about a
+        tenth less of the model's time (q = 2, ``scripts/bench_spot_vs_poppy.py``)."""
+        dr, q, w = self._dr, self.numerics.subpixel, self._node_weights
+        rows = w[0] * samples[:, 0::q, :]
+        for a in range(1, q):
+            rows = dr.fma(w[a], samples[:, a::q, :], rows)
+        out = w[0] * rows[:, :, 0::q]
+        for a in range(1, q):
+            out = dr.fma(w[a], rows[:, :, a::q], out)
+        return out
 
     def _chunks(self, n: int):
         step = self.numerics.batch_size

@@ -161,6 +161,32 @@ def test_same_inputs_give_same_bytes(dtype):
     assert again.tobytes() == first
 
 
+@pytest.mark.parametrize("q", [2, 3])
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_pixel_integral_is_the_node_weight_product(q, dtype):
+    # The pixel integral sums each pixel's q x q node samples with the rule's weights: the banded product
+    # Bq S Bq^T, here in float64 numpy (float64 model: ~1e-16 relative round-off; float32: ~1e-7).  At
+    # q = 2 the Gauss-Legendre weights are 1/2, so every product is exact and each pixel is one rounding
+    # of the same two sums in any order: the float32 pixels equal numpy's float32 sums bit for bit.
+    from simulator.optics.pupil import subpixel_nodes
+
+    model = SpotModel(1.5, 0.4, numerics=Numerics(subpixel=q, dtype=dtype))
+    w = model.window
+    np_dtype = np.float64 if dtype == "float64" else np.float32
+    samples = np.random.default_rng(RNG_SEED + 6).uniform(0.0, 1.0, (3, w * q, w * q)).astype(np_dtype)
+    got = np.asarray(model._bin(model._to_dr(samples)), dtype=np.float64)
+    _, weights = subpixel_nodes(q, "gauss-legendre")
+    bq = np.zeros((w, w * q))
+    for j in range(w):
+        bq[j, j * q:(j + 1) * q] = weights
+    want = bq @ samples.astype(np.float64) @ bq.T
+    assert np.max(np.abs(got - want)) < (1e-14 if dtype == "float64" else 1e-6) * want.max()
+    if q == 2 and dtype == "float32":
+        rows = np.float32(0.5) * samples[:, 0::2, :] + np.float32(0.5) * samples[:, 1::2, :]
+        exact = np.float32(0.5) * rows[:, :, 0::2] + np.float32(0.5) * rows[:, :, 1::2]
+        assert got.astype(np.float32).tobytes() == exact.tobytes()
+
+
 def _compiled_kernels(dr, fn) -> int:
     dr.kernel_history_clear()
     with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
