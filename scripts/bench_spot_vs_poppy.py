@@ -19,8 +19,11 @@ transform uses ``exp(+i ...)``; it is given the conjugate field, whose intensity
     python scripts/bench_spot_vs_poppy.py [--n 128] [--seed 0] [--q 2,4,6,8] [--out docs/benchmarks/spot-vs-poppy]
 
 poppy is an optional benchmark dependency (``pip install "poppy>=1.1,<1.2"``); without it the command
-says so and exits 2. Writes ``OUT.json`` and ``OUT.md`` with the machine record (CPU, cores, load
-average before and after): the ratio of the times, measured in one process, is the figure to keep.
+says so and exits 2. Timing runs in interleaved rounds (``ROUNDS``): every row in turn, the fastest of
+``CALLS`` calls in a row, its time the median over the rounds, each ratio the median of the per-round
+ratios with their range. Writes ``OUT.json``
+and ``OUT.md`` with the machine record (CPU, cores, load average before and after): the ratio of the
+times, measured in one process, is the figure to keep.
 """
 from __future__ import annotations
 
@@ -40,6 +43,13 @@ from simulator.optics.pupil import make_pupil_grid, seidel_coefficients  # noqa:
 
 P, W0, WINDOW = 1.5, 0.4, 32
 POPPY_N = (128, 96)
+ROUNDS = 7
+"""Timing rounds: each round times every row once, in turn, so the machine's drift (this VM's speed moves
+by up to 1.5x within a run) falls on every row alike; a row's time is its median over the rounds, and each
+ratio is the median of the per-round ratios, with their range."""
+CALLS = 2
+"""Calls of a row in a row within a round; the round's time is the fastest (the first call after another
+row's work can run cold: the spot model's first batch after poppy's took up to twice its time)."""
 
 
 def centroids(images: np.ndarray) -> np.ndarray:
@@ -89,53 +99,66 @@ def run(n: int, seed: int, qs: list[int]) -> dict:
         return {"centroid_err_max_px": float(err.max()), "centroid_err_rms_px": float(np.sqrt((err ** 2).mean())),
                 "pixel_err_max_over_peak": float(pix.max())}
 
-    def timed_model(numerics: Numerics) -> tuple[SpotModel, float, np.ndarray]:
+    def model_row(numerics: Numerics):
         model = SpotModel(P, W0, numerics=numerics)
-        model(seidel, centres, azimuth)                                   # compile for this batch size
-        seconds = math.inf
-        for _ in range(3):
-            with Timer() as clock:
-                ours = model(seidel, centres, azimuth)
-            seconds = min(seconds, clock.wall_s)
-        return model, seconds, ours
+        return model, lambda: model(seidel, centres, azimuth)
 
-    rows = {}
     # N 128 at the tolerance the reference needs; the default numerics (N 96, tolerance 1e-6) and "auto".
-    model, seconds, ours = timed_model(Numerics(pupil_samples=128, alias_tolerance=1e-4))
-    rows["doublespot SpotModel (N 128, 2x2 Gauss-Legendre, float32, batched)"] = {
-        "pupil_samples": 128, "us_per_spot": 1e6 * seconds / n, **accuracy(ours)}
-    _, s_default, default = timed_model(Numerics())
-    rows["doublespot SpotModel (default numerics: N 96, 2x2 Gauss-Legendre, float32, batched)"] = {
-        "pupil_samples": 96, "us_per_spot": 1e6 * s_default / n, **accuracy(default)}
-    auto_model, s_auto, auto = timed_model(Numerics(pupil_samples="auto"))
-    rows[f"doublespot SpotModel (pupil_samples='auto' -> N {auto_model.pupil_samples}, float32, batched)"] = {
-        "pupil_samples": auto_model.pupil_samples, "us_per_spot": 1e6 * s_auto / n, **accuracy(auto)}
+    model, f128 = model_row(Numerics(pupil_samples=128, alias_tolerance=1e-4))
+    _, f_default = model_row(Numerics())
+    auto_model, f_auto = model_row(Numerics(pupil_samples="auto"))
+    f_auto()                                                              # let "auto" choose before naming it
     # The same transform with the kernel shared by the batch (the MLE's exact reference forward model).
     from estimator.forward import ShiftForward
 
-    shift = ShiftForward(model, seidel, azimuth)
     idx = np.arange(n)
-    shift.value(idx, centres)
-    seconds = math.inf
-    for _ in range(3):
-        with Timer() as clock:
-            fresh = ShiftForward(model, seidel, azimuth).value(idx, centres)
-        seconds = min(seconds, clock.wall_s)
-    rows["doublespot ShiftForward (N 128, the same MFT, kernel shared by the batch, float32)"] = {
-        "pupil_samples": 128, "us_per_spot": 1e6 * seconds / n, **accuracy(fresh)}
-    poppy_windows(matrix_dft, seidel[:2], azimuth[:2], centres[:2], qs[0], POPPY_N[0])  # warm-up
+    runs = {
+        "doublespot SpotModel (N 128, 2x2 Gauss-Legendre, float32, batched)": ({"pupil_samples": 128}, f128),
+        "doublespot SpotModel (default numerics: N 96, 2x2 Gauss-Legendre, float32, batched)":
+            ({"pupil_samples": 96}, f_default),
+        f"doublespot SpotModel (pupil_samples='auto' -> N {auto_model.pupil_samples}, float32, batched)":
+            ({"pupil_samples": auto_model.pupil_samples}, f_auto),
+        "doublespot ShiftForward (N 128, the same MFT, kernel shared by the batch, float32)":
+            ({"pupil_samples": 128}, lambda: ShiftForward(model, seidel, azimuth).value(idx, centres)),
+    }
     for pn in POPPY_N:
         for q in qs:
-            with Timer() as clock:
-                theirs = poppy_windows(matrix_dft, seidel, azimuth, centres, q, pn)
-            rows[f"poppy matrix_dft (N {pn}, {q}x{q} sub-samples, float64, one spot per call)"] = {
-                "poppy": True, "pupil_samples": pn, "q": q, "us_per_spot": 1e6 * clock.wall_s / n, **accuracy(theirs)}
-    return {"n": n, "seed": seed, "rows": rows}
+            runs[f"poppy matrix_dft (N {pn}, {q}x{q} sub-samples, float64, one spot per call)"] = (
+                {"poppy": True, "pupil_samples": pn, "q": q},
+                lambda pn=pn, q=q: poppy_windows(matrix_dft, seidel, azimuth, centres, q, pn))
+    images = {name: fn() for name, (_, fn) in runs.items()}               # compile / warm up every row
+    seconds = {name: [] for name in runs}
+    for _ in range(ROUNDS):                                               # interleaved: drift hits every row
+        for name, (_, fn) in runs.items():
+            best = math.inf
+            for _ in range(CALLS):                                        # the first call after another row's
+                with Timer() as clock:                                    # can be cold (measured: 2x at N 128)
+                    fn()
+                best = min(best, clock.wall_s)
+            seconds[name].append(best)
+    rows = {name: {**meta, "us_per_spot": float(np.median(seconds[name])) * 1e6 / n,
+                   "us_per_spot_rounds": [1e6 * t / n for t in seconds[name]], **accuracy(images[name])}
+            for name, (meta, _) in runs.items()}
+    return {"n": n, "seed": seed, "rounds": ROUNDS, "calls": CALLS, "rows": rows}
+
+
+def ratio(slow: dict, fast: dict) -> tuple[float, float, float]:
+    """Median, lowest and highest of the per-round time ratios ``slow / fast`` (rows timed in the same
+    rounds); rows without rounds give their single ratio three times."""
+    a = slow.get("us_per_spot_rounds", [slow["us_per_spot"]])
+    b = fast.get("us_per_spot_rounds", [fast["us_per_spot"]])
+    r = np.asarray(a) / np.asarray(b) if len(a) == len(b) else np.asarray([slow["us_per_spot"] / fast["us_per_spot"]])
+    return float(np.median(r)), float(r.min()), float(r.max())
+
+
+def _ratio_text(slow: dict, fast: dict) -> str:
+    mid, lo, hi = ratio(slow, fast)
+    return f"{mid:.1f} x" if lo == hi else f"{mid:.1f} x [{lo:.1f}-{hi:.1f}]"
 
 
 def summary_lines(rows: dict, limit_px: float = 1e-4) -> list[str]:
     """The ratios at ``<= limit_px`` centroid error: poppy's fastest at N 128 (the target's configuration)
-    and on each grid against the spot model's rows on the same grid."""
+    and on each grid against the spot model's rows on the same grid (medians of the per-round ratios)."""
     ours = {k: r for k, r in rows.items() if not r.get("poppy") and k.startswith("doublespot SpotModel")}
     good = {k: r for k, r in rows.items() if r.get("poppy") and r["centroid_err_max_px"] <= limit_px}
     ours_ok = {k: r for k, r in ours.items() if r["centroid_err_max_px"] <= limit_px}
@@ -152,12 +175,12 @@ def summary_lines(rows: dict, limit_px: float = 1e-4) -> list[str]:
         best = min(theirs, key=lambda r: r["us_per_spot"])
         same = [r for r in ours_ok.values() if r["pupil_samples"] == pn]
         line = (f"- poppy at N {pn}, its fastest at <= {limit_px:g} px ({best['q']}x{best['q']}, "
-                f"{best['us_per_spot']:.0f} us): {best['us_per_spot'] / fastest['us_per_spot']:.1f} x the spot "
+                f"{best['us_per_spot']:.0f} us): {_ratio_text(best, fastest)} the spot "
                 f"model's fastest ({fastest_key.split('(')[1].split(',')[0]})")
         if same:
-            line += f", {best['us_per_spot'] / min(r['us_per_spot'] for r in same):.1f} x the spot model on the same grid"
+            line += f", {_ratio_text(best, min(same, key=lambda r: r['us_per_spot']))} the spot model on the same grid"
         out.append(line + ".")
-    return [f"At <= {limit_px:g} px centroid error (each row's time per spot in the same process):"] + out
+    return [f"At <= {limit_px:g} px centroid error (times per spot in the same process):"] + out
 
 
 def format_markdown(report: dict) -> str:
@@ -168,7 +191,11 @@ def format_markdown(report: dict) -> str:
              f"Machine: {m.get('cpu_model')}, {m.get('cores')} cores, load average before {report['load_before']} "
              f"and after {report['load_after']}; poppy {report.get('poppy_version')}. Command: `{report['command']}`", "",
              "Centroid error: distance from the centroid of a reference (`SpotModel`, 256 pupil samples, 8x8 nodes, "
-             "float64) of the same spot; pixel error: largest over the reference's peak, after matching the total.", "",
+             "float64) of the same spot; pixel error: largest over the reference's peak, after matching the total. "
+             f"Time: {report.get('rounds', ROUNDS)} interleaved rounds, each timing every row in turn, the fastest of "
+             f"{report.get('calls', CALLS)} calls in a row (the machine's speed drifts within a run, and a first call after "
+             "another row's can run cold); a row's time is its median over the rounds, a ratio the median of the "
+             "per-round ratios [their range].", "",
              "| method | us per spot | x SpotModel N 128's time | centroid error max / rms px | pixel error / peak |",
              "|---|---|---|---|---|"]
     for name, r in report["rows"].items():

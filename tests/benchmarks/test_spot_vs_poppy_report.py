@@ -47,3 +47,15 @@ def test_committed_page_is_the_writer_s(bench):
         pytest.skip("no committed spot-vs-poppy.json")
     report = json.loads(stem.with_suffix(".json").read_text())
     assert bench.format_markdown(report) == stem.with_suffix(".md").read_text()
+
+
+def test_ratios_are_medians_of_the_per_round_ratios_with_their_range(bench):
+    # Rows timed in the same rounds: the ratio is taken round by round (drift cancels), then its median.
+    ours = dict(_row(300.0, 1e-6, 128), us_per_spot_rounds=[100.0, 300.0, 500.0])
+    theirs = dict(_row(3000.0, 6e-5, 128, True, 4), us_per_spot_rounds=[900.0, 3000.0, 6000.0])
+    assert bench.ratio(theirs, ours) == (10.0, 9.0, 12.0)
+    lines = bench.summary_lines({"doublespot SpotModel (N 128, x)": ours, "poppy matrix_dft (N 128, 4x4)": theirs})
+    assert "10.0 x [9.0-12.0] the spot model on the same grid." in lines[1]
+    # the median of the per-round ratios, not the ratio of the medians (3000 / 300 here by coincidence)
+    theirs["us_per_spot_rounds"] = [1100.0, 3000.0, 6000.0]
+    assert bench.ratio(theirs, ours)[0] == pytest.approx(11.0)
