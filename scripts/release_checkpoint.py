@@ -5,8 +5,8 @@
 writes the inference checkpoint (``best.pt`` without optimizer/scheduler/RNG states), the run's training
 log and curves beside it (``net.train_log.jsonl``, ``net.curves.png``; with ``--previous-run`` also the
 earlier stages' as ``net.stage1.*``, and with ``--previous-command`` their commands) and ``net.json``: the
-command(s) that trained it, the data set's
-manifest hash, the best epoch and its validation RMSE.
+command(s) that trained it, the command that made its data set (and, with ``--previous-data-command``, those
+of earlier stages' data sets), the data set's manifest hash, the best epoch and its validation RMSE.
 """
 from __future__ import annotations
 
@@ -30,6 +30,9 @@ def main(argv=None) -> int:
                         help="the command line of each --previous-run, in the same order (repeatable)")
     parser.add_argument("--data-command", default="scripts/dataset_summary.sh data/ds50k",
                         help="the command that made its data set")
+    parser.add_argument("--previous-data-command", action="append", default=[],
+                        help="the command that made an earlier stage's data set where it differs from "
+                             "--data-command (repeatable; recorded as previous_data_commands)")
     args = parser.parse_args(argv)
     if args.previous_command and len(args.previous_command) != len(args.previous_run):
         parser.error(f"--previous-command: {len(args.previous_command)} given for {len(args.previous_run)} "
@@ -49,6 +52,7 @@ def main(argv=None) -> int:
         "previous_stages": [str(p) for p in args.previous_run],
         "previous_stage_commands": list(args.previous_command),
         "data_command": args.data_command,
+        "previous_data_commands": list(args.previous_data_command),
         "manifest_hash": state["manifest_hash"],
         "best_epoch": state["best_epoch"],
         "best_val_rmse_px": state["best_val_rmse_px"],

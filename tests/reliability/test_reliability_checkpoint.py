@@ -80,3 +80,27 @@ def test_shipped_checkpoints_and_a_runs_last_pt_still_load(finished_run):
     last = load_checkpoint(finished_run / "last.pt")
     assert {"optimizer", "scheduler", "rng", "model", "train_config"} <= set(last)
     assert isinstance(last["rng"]["shuffle"], torch.Tensor) and last["optimizer"]["state"]
+
+
+def test_release_records_the_commands_of_every_stage_and_data_set(finished_run, tmp_path):
+    import json
+
+    from script_module import load_script
+
+    release = load_script("release_checkpoint")
+    dest = tmp_path / "shipped" / "net.pt"
+    args = [str(finished_run), str(dest), "--command", "doublespot train --out B", "--previous-run", str(finished_run),
+            "--previous-command", "doublespot train --out A", "--data-command", "doublespot dataset --out D2",
+            "--previous-data-command", "doublespot dataset --out D1"]
+    assert release.main(args) == 0
+    info = json.loads((tmp_path / "shipped" / "net.json").read_text())
+    assert info["train_command"] == "doublespot train --out B"
+    assert info["previous_stage_commands"] == ["doublespot train --out A"]
+    assert info["data_command"] == "doublespot dataset --out D2"
+    assert info["previous_data_commands"] == ["doublespot dataset --out D1"]
+    assert (tmp_path / "shipped" / "net.stage1.train_log.jsonl").is_file()
+    assert "optimizer" not in load_checkpoint(dest)
+    with pytest.raises(SystemExit) as stop:     # one --previous-command per --previous-run
+        release.main(args[:4] + ["--previous-run", str(finished_run), "--previous-run", str(finished_run),
+                                 "--previous-command", "x"])
+    assert stop.value.code == 2
