@@ -123,9 +123,9 @@ def _ablation_table(report: dict) -> list[str]:
     what = ("the robust design without its condition token (the six window-frame aberration components); both "
             "take the tilt's exact shift from the prior's S5 and the level and start features"
             if robust else "the same architecture without the condition token")
-    rows = [f"`{with_token}` (conditioned on the exact Seidel prior) against `{without}`, {what}, trained on the "
-            "same data (training records: docs/network.md), on the same spots. RMSE in px (RMSE / CRLB); the last "
-            "column is the RMSE without the token over the RMSE with it.", "",
+    rows = [f"`{with_token}` (conditioned on the exact Seidel prior) against `{without}`, {what}, on the same "
+            "spots (how each checkpoint was trained, and on which data: docs/network.md). RMSE in px (RMSE / CRLB); "
+            "the last column is the RMSE without the token over the RMSE with it.", "",
             f"| SNR dB | n | CRLB | {with_token} | {without} | ratio |", "|---|---|---|---|---|---|"]
     for b in [*abl["by_snr_bin"], {**abl["overall"], "snr_db_lo": None}]:
         where = "all" if b["snr_db_lo"] is None else f"{b['snr_db_lo']:g}-{b['snr_db_hi']:g}"
