@@ -21,9 +21,8 @@ transform uses ``exp(+i ...)``; it is given the conjugate field, whose intensity
 poppy is an optional benchmark dependency (``pip install "poppy>=1.1,<1.2"``); without it the command
 says so and exits 2. Timing runs in interleaved rounds (``ROUNDS``): every row in turn, the fastest of
 ``CALLS`` calls in a row, its time the median over the rounds, each ratio the median of the per-round
-ratios with their range. Writes ``OUT.json``
-and ``OUT.md`` with the machine record (CPU, cores, load average before and after): the ratio of the
-times, measured in one process, is the figure to keep.
+ratios with their range. Writes ``OUT.json`` and ``OUT.md`` with the machine record (CPU, cores, load
+average before and after): the ratio of the times, measured in one process, is the figure to keep.
 """
 from __future__ import annotations
 

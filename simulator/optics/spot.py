@@ -226,16 +226,18 @@ class SpotModel:
         """Pixel integral of the node samples (B, Wq, Wq) -> (B, W, W): the node-weighted sum of each
         pixel's ``q x q`` nodes, rows first, one fused multiply-add per node in order.  These are the
         nonzero terms, in the same order, of the banded product ``Bq S Bq^T`` with the (W, Wq)
-        node-weight matrix that this replaced: the pixels are the same bit for bit (tested), at about a
-        tenth less of the model's time (q = 2, ``scripts/bench_spot_vs_poppy.py``)."""
+        node-weight matrix it replaced, without the products by zero: the same pixels bit for bit
+        (compared at q = 1-4 when it replaced them; the q = 2 case is a test)."""
         dr, q, w = self._dr, self.numerics.subpixel, self._node_weights
-        rows = w[0] * samples[:, 0::q, :]
-        for a in range(1, q):
-            rows = dr.fma(w[a], samples[:, a::q, :], rows)
-        out = w[0] * rows[:, :, 0::q]
-        for a in range(1, q):
-            out = dr.fma(w[a], rows[:, :, a::q], out)
-        return out
+
+        def node_sum(node):                       # sum over a of w[a] * node(a), accumulated in order
+            acc = w[0] * node(0)
+            for a in range(1, q):
+                acc = dr.fma(w[a], node(a), acc)
+            return acc
+
+        rows = node_sum(lambda a: samples[:, a::q, :])
+        return node_sum(lambda a: rows[:, :, a::q])
 
     def _chunks(self, n: int):
         step = self.numerics.batch_size
