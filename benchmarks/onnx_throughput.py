@@ -32,6 +32,7 @@ from estimator.net.onnx_export import (
     robust_parity,
     spot_inputs,
 )
+from estimator.net.predict import native_bfloat16
 
 __all__ = ["PAPER_EDGE_PROJECTION", "measure_throughput", "throughput_markdown", "benchmark_report", "main"]
 
@@ -52,8 +53,10 @@ def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, b
     """CPU throughput and latency of PyTorch eval mode and onnxruntime on the same network.
 
     For each thread count and batch size, each backend's bare forward call (a ``torch.inference_mode``
-    call of the model on float32 tensors; ``InferenceSession.run`` on float32 arrays; no conversion or
-    float64 wrapping) is timed with :func:`benchmarks.harness.time_calls` (``time.perf_counter``) after
+    call of the model on float32 tensors; on a CPU with native bfloat16, the same call under
+    ``torch.autocast`` in bfloat16 as ``NetPredictor(precision="bfloat16")`` runs it, backend
+    ``pytorch-bfloat16``; ``InferenceSession.run`` on float32 arrays; no conversion or float64 wrapping)
+    is timed with :func:`benchmarks.harness.time_calls` (``time.perf_counter``) after
     ``warmup`` calls, repeated until ``budget_s`` seconds and ``min_calls`` calls. The cost does not
     depend on the pixel values (the graph has no data-dependent branch), so the inputs are
     :func:`~estimator.net.onnx_export.random_inputs`.
@@ -88,6 +91,7 @@ def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, b
         if width > N_CONDITION_ROBUST:
             parts.append(rng.uniform(-0.5, 0.5, (max(batches), width - N_CONDITION_ROBUST)))
         priors = np.concatenate(parts, axis=1)
+    bfloat16 = native_bfloat16(torch.device("cpu"))
     saved = torch.get_num_threads()
     records = []
     try:
@@ -104,10 +108,17 @@ def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, b
                     with torch.inference_mode():
                         net(wt, st)
 
+                def torch_bf16_call():
+                    with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16):
+                        net(wt, st)
+
                 def onnx_call():
                     session.run([output], {names[0]: w32, names[1]: s32})
 
-                for backend, call in (("pytorch", torch_call), ("onnxruntime", onnx_call)):
+                calls = [("pytorch", torch_call), ("onnxruntime", onnx_call)]
+                if bfloat16:
+                    calls.insert(1, ("pytorch-bfloat16", torch_bf16_call))
+                for backend, call in calls:
                     timed = time_calls(call, min_calls, warmup=warmup, budget_s=budget_s)
                     median = timed.median_wall_s
                     records.append({"backend": backend, "threads": t, "batch": b, "calls": timed.calls,

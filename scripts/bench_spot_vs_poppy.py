@@ -6,9 +6,10 @@ w0/R = 0.4, no stop, Seidel uniform in +-4 pi at random azimuths, 32 x 32 window
 half a pixel of the window centre): doublespot's ``SpotModel`` (Dr.Jit, batched, 2 x 2 Gauss-Legendre
 nodes per pixel, float32) at N = 128 pupil samples, at its default numerics (N = 96, the data set's) and
 with ``pupil_samples="auto"`` (the smallest grid of the ladder that passes its alias check for these
-spots); the same transform with one kernel shared by the batch (``estimator.forward.ShiftForward``,
+spots), at the default alias tolerance (1e-6) and at ``AUTO_TOLERANCE`` (1e-5, enough for 1e-4 px); the
+same transform with one kernel shared by the batch (``estimator.forward.ShiftForward``,
 numpy complex64, its set-up counted); and ``poppy.matrixDFT.matrix_dft`` (1.1.x, one spot per call,
-numpy float64 and complex128) at N = 128 (the configuration the project's target names) and N = 96, on
+numpy float64 and complex128) at N = 128 (the configuration the project's target names), N = 96 and 64, on
 ``q x q`` sub-samples per pixel averaged to pixels, with the pupil field ``A exp(i Phi)`` built in numpy
 per spot (its cost counted: poppy's user builds it too). The report gives the ratio against poppy at
 N = 128 and, like for like, against poppy on the same pupil grid. The
@@ -41,7 +42,11 @@ from simulator.optics import Numerics, SpotModel  # noqa: E402
 from simulator.optics.pupil import make_pupil_grid, seidel_coefficients  # noqa: E402
 
 P, W0, WINDOW = 1.5, 0.4, 32
-POPPY_N = (128, 96)
+POPPY_N = (128, 96, 64)
+AUTO_TOLERANCE = 1e-5
+"""Alias tolerance of the second ``pupil_samples="auto"`` row: the aliasing error of a fraction ``f`` is
+about ``window / 2 * f`` px at most (``Numerics.alias_tolerance``), so 1e-5 keeps it below the target's
+1e-4 px where the default 1e-6 aims at 2e-5 px; the row's centroid error is measured like every other."""
 ROUNDS = 7
 """Timing rounds: each round times every row once, in turn, so the machine's drift (this VM's speed moves
 by up to 1.5x within a run) falls on every row alike; a row's time is its median over the rounds, and each
@@ -102,11 +107,15 @@ def run(n: int, seed: int, qs: list[int]) -> dict:
         model = SpotModel(P, W0, numerics=numerics)
         return model, lambda: model(seidel, centres, azimuth)
 
-    # N 128 at the tolerance the reference needs; the default numerics (N 96, tolerance 1e-6) and "auto".
+    # N 128 at the tolerance the reference needs; the default numerics (N 96, tolerance 1e-6) and "auto",
+    # at the default alias tolerance and at the one that suffices for the target's 1e-4 px (AUTO_TOLERANCE).
     model, f128 = model_row(Numerics(pupil_samples=128, alias_tolerance=1e-4))
     _, f_default = model_row(Numerics())
     auto_model, f_auto = model_row(Numerics(pupil_samples="auto"))
     f_auto()                                                              # let "auto" choose before naming it
+    loose_model, f_loose = model_row(Numerics(pupil_samples="auto", alias_tolerance=AUTO_TOLERANCE))
+    f_loose()
+    loose = f"pupil_samples='auto', alias_tolerance {AUTO_TOLERANCE:g} -> N {loose_model.pupil_samples}"
     # The same transform with the kernel shared by the batch (the MLE's exact reference forward model).
     from estimator.forward import ShiftForward
 
@@ -116,7 +125,10 @@ def run(n: int, seed: int, qs: list[int]) -> dict:
         "doublespot SpotModel (default numerics: N 96, 2x2 Gauss-Legendre, float32, batched)":
             ({"pupil_samples": 96}, f_default),
         f"doublespot SpotModel (pupil_samples='auto' -> N {auto_model.pupil_samples}, float32, batched)":
-            ({"pupil_samples": auto_model.pupil_samples}, f_auto),
+            ({"pupil_samples": auto_model.pupil_samples,
+              "label": f"pupil_samples='auto' -> N {auto_model.pupil_samples}"}, f_auto),
+        f"doublespot SpotModel ({loose}, float32, batched)":
+            ({"pupil_samples": loose_model.pupil_samples, "label": loose}, f_loose),
         "doublespot ShiftForward (N 128, the same MFT, kernel shared by the batch, float32)":
             ({"pupil_samples": 128}, lambda: ShiftForward(model, seidel, azimuth).value(idx, centres)),
     }
@@ -166,16 +178,18 @@ def summary_lines(rows: dict, limit_px: float = 1e-4) -> list[str]:
     fastest_key = min(ours_ok, key=lambda k: ours_ok[k]["us_per_spot"])
     fastest = ours_ok[fastest_key]
     out = []
-    for pn in POPPY_N:
+    grids = [pn for pn in POPPY_N if any(r.get("poppy") and r["pupil_samples"] == pn for r in rows.values())]
+    for pn in grids:                                                      # the grids the report timed poppy on
         theirs = [r for r in good.values() if r["pupil_samples"] == pn]
         if not theirs:
             out.append(f"- poppy at N {pn}: no sub-sampling here reaches <= {limit_px:g} px.")
             continue
         best = min(theirs, key=lambda r: r["us_per_spot"])
         same = [r for r in ours_ok.values() if r["pupil_samples"] == pn]
+        label = fastest.get("label") or fastest_key.split("(")[1].split(",")[0]
         line = (f"- poppy at N {pn}, its fastest at <= {limit_px:g} px ({best['q']}x{best['q']}, "
                 f"{best['us_per_spot']:.0f} us): {_ratio_text(best, fastest)} the spot "
-                f"model's fastest ({fastest_key.split('(')[1].split(',')[0]})")
+                f"model's fastest ({label})")
         if same:
             line += f", {_ratio_text(best, min(same, key=lambda r: r['us_per_spot']))} the spot model on the same grid"
         out.append(line + ".")

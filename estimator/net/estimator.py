@@ -13,10 +13,10 @@
 
 Positions are float64 except the network itself, which runs in float32
 (:class:`estimator.net.predict.NetPredictor`): its output is a correction of a few px at most, so float32
-rounding contributes ~1e-7 px. The paper's networks return the window centre for ``NO_SIGNAL`` windows (no
-positive weight for the CoG); ``net`` flags a window whose start finds no pixel above its threshold
-``NO_SIGNAL`` and still locates the spot (:func:`estimator.net.predict.robust_positions`), and returns the
-centre only for a constant window.
+rounding contributes ~1e-7 px (``precision="bfloat16"`` trades more for speed: docs/network.md). The
+paper's networks return the window centre for ``NO_SIGNAL`` windows (no positive weight for the CoG);
+``net`` flags a window whose start finds no pixel above its threshold ``NO_SIGNAL`` and still locates the
+spot (:func:`estimator.net.predict.robust_positions`), and returns the centre only for a constant window.
 
 torch is imported when an estimator is constructed, not when this module is imported.
 """
@@ -60,6 +60,10 @@ class NetEstimator(Estimator):
         ``"cpu"`` or ``"cuda[:k]"``.
     batch_size : int
         Windows per forward pass, >= 1.
+    precision : {"float32", "bfloat16"}
+        Arithmetic of the forward pass (:class:`estimator.net.predict.NetPredictor`): ``"float32"``
+        (default), or ``"bfloat16"`` for speed where the device computes it natively (docs/network.md
+        measures both; positions, sigma and flags are still formed in float64).
     sigma_calibration : str or Path
         ``"auto"`` (default): a robust network's ``sigma_xy`` is multiplied by the factors of
         ``<checkpoint stem>.sigma-calibration.json`` next to the checkpoint when that file exists
@@ -88,6 +92,7 @@ class NetEstimator(Estimator):
     device: str = "cpu"
     batch_size: int = 1024
     sigma_calibration: str | Path = "auto"
+    precision: str = "float32"
 
     conditioned: ClassVar[bool] = True
     design: ClassVar[str | None] = "robust"
@@ -103,7 +108,7 @@ class NetEstimator(Estimator):
             )
         from estimator.net.predict import NetPredictor
 
-        predictor = NetPredictor(path, device=self.device, batch_size=self.batch_size)
+        predictor = NetPredictor(path, device=self.device, batch_size=self.batch_size, precision=self.precision)
         if bool(predictor.condition) != self.conditioned:
             other = "net" if predictor.condition else "net-notoken"
             raise validate.fail(

@@ -57,6 +57,18 @@ def out_of_range(condition: np.ndarray, input_range: dict[str, list[float]] | No
     return ((c < lo - pad) | (c > hi + pad)).any(axis=1)
 
 
+PRECISIONS = ("float32", "bfloat16")
+"""Arithmetic of the network's forward pass (``NetPredictor(precision=...)``)."""
+
+
+def native_bfloat16(device: torch.device) -> bool:
+    """Whether ``device`` computes bfloat16 natively (a CPU with AVX512-BF16 or AMX for oneDNN, a CUDA
+    device that supports it); elsewhere bfloat16 is emulated and slower than float32."""
+    if device.type == "cuda":
+        return bool(torch.cuda.is_bf16_supported())
+    return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
+
+
 class NetPredictor:
     """Load a checkpoint and correct CoG positions with the predicted bias.
 
@@ -68,19 +80,35 @@ class NetPredictor:
         ``"cpu"`` (default) or ``"cuda[:k]"``.
     batch_size : int
         Windows per forward pass.
+    precision : {"float32", "bfloat16"}
+        ``"float32"`` (default): the network as trained. ``"bfloat16"``: the forward pass under
+        :func:`torch.autocast` in bfloat16 (convolutions, attention and linear layers; the weights stay
+        float32), for speed on a device with native bfloat16 (:func:`native_bfloat16`; elsewhere it raises
+        ``ValueError``). bfloat16 keeps 8 significant bits, so the network's outputs move by up to ~0.1 px
+        on faint spots and by far less on bright ones; what that costs in RMSE and gains in time is
+        measured in docs/network.md ("Inference").
 
     Notes
     -----
-    The network runs in float32 in eval mode under :func:`torch.no_grad`; the returned bias and positions
-    are float64, and the subtraction ``cog - bias`` is done in float64 so that frame coordinates of order
-    1e3 px keep their 1e-10 px resolution.
+    The network runs in eval mode under :func:`torch.no_grad`, in float32 unless ``precision`` says
+    otherwise; the returned bias and positions are float64, and the subtraction ``cog - bias`` is done in
+    float64 so that frame coordinates of order 1e3 px keep their 1e-10 px resolution.
     """
 
-    def __init__(self, checkpoint: str | Path, device: str = "cpu", batch_size: int = 1024) -> None:
+    def __init__(self, checkpoint: str | Path, device: str = "cpu", batch_size: int = 1024,
+                 precision: str = "float32") -> None:
         if batch_size < 1:
             raise ValueError(f"batch_size = {batch_size}: must be >= 1")
+        if precision not in PRECISIONS:
+            raise ValueError(f"precision = {precision!r}: must be one of {', '.join(PRECISIONS)}")
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"device = {device!r}: CUDA is not available on this machine; use 'cpu'")
+        if precision == "bfloat16" and not native_bfloat16(torch.device(device)):
+            raise ValueError(f"precision = 'bfloat16': device {device!r} has no native bfloat16 arithmetic "
+                             "(a CPU needs AVX512-BF16 or AMX), where it would run slower than 'float32'; "
+                             "use 'float32'")
+        #: Arithmetic of the forward pass (:data:`PRECISIONS`).
+        self.precision = precision
         state = load_checkpoint(checkpoint)
         self.checkpoint = Path(checkpoint)
         self.device = torch.device(device)
@@ -115,7 +143,9 @@ class NetPredictor:
     def _run(self, first: np.ndarray, second: np.ndarray) -> np.ndarray:
         w = torch.as_tensor(first, device=self.device)
         s = torch.as_tensor(second, device=self.device)
-        return self.model(w, s).to(torch.float64).cpu().numpy()
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.precision == "bfloat16"):
+            out = self.model(w, s)
+        return out.to(torch.float64).cpu().numpy()
 
     def __call__(self, windows: np.ndarray, priors: np.ndarray, cog_xy: np.ndarray) -> np.ndarray:
         """Corrected positions ``cog_xy - bias`` (B, 2) float64, (x, y) in the frame of ``cog_xy`` (window or

@@ -16,11 +16,16 @@ from benchmarks.onnx_throughput import (  # noqa: E402
 )
 from estimator.net.model import AberrationConditionedNet, NetConfig, Normalisation  # noqa: E402
 from estimator.net.onnx_export import export_onnx  # noqa: E402
+from estimator.net.predict import native_bfloat16  # noqa: E402
 
 torch.set_num_threads(1)
 
 TINY = NetConfig(conv_channels=(4, 4, 8, 8, 8, 8), head_widths=(16, 8))
 NORM = Normalisation(image_mean=0.12, image_std=0.21, seidel_scale_rad=4 * np.pi, bias_scale_px=40.0)
+
+
+BACKENDS = ("pytorch", "onnxruntime") + (("pytorch-bfloat16",) if native_bfloat16(torch.device("cpu")) else ())
+"""The backends timed: PyTorch's bfloat16 only where this CPU computes it natively."""
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +44,7 @@ def test_throughput_records_are_consistent_and_restore_torch_threads(tiny):
                                  budget_s=0.05, min_calls=3, warmup=1)
     assert torch.get_num_threads() == before
     assert {(r["backend"], r["threads"], r["batch"]) for r in records} == {
-        (b, t, n) for b in ("pytorch", "onnxruntime") for t in (1, 2) for n in (1, 8)}
+        (b, t, n) for b in BACKENDS for t in (1, 2) for n in (1, 8)}
     for r in records:
         assert r["calls"] >= 3 and r["min_s"] <= r["median_s"]
         assert r["spots_per_s"] == pytest.approx(r["batch"] / r["median_s"], rel=1e-12)
@@ -80,7 +85,7 @@ def test_report_holds_parity_throughput_and_the_machine_before_and_after(tiny, t
                               n_spots=3)
     assert set(report["parity"]) == {"random windows", "data-set spot windows"}
     assert all(p["ok"] for p in report["parity"].values())
-    assert len(report["throughput"]) == 4
+    assert len(report["throughput"]) == 2 * len(BACKENDS)
     machine = report["machine"]
     assert {"cpu_model", "cores", "torch", "torch_threads", "drjit_threads"} <= set(machine)
     assert len(machine["load_average_before"]) == len(machine["load_average_after"]) == 3
@@ -99,4 +104,4 @@ def test_throughput_of_a_robust_network_feeds_its_whole_condition(tmp_path, star
     path = export_onnx(model, tmp_path / "robust.onnx")
     records = measure_throughput(model, path, batches=(1, 4), threads=(1,), rng=np.random.default_rng(0),
                                  budget_s=0.02, min_calls=2, warmup=1)
-    assert len(records) == 4 and all(r["spots_per_s"] > 0 for r in records)
+    assert len(records) == 2 * len(BACKENDS) and all(r["spots_per_s"] > 0 for r in records)

@@ -59,3 +59,18 @@ def test_ratios_are_medians_of_the_per_round_ratios_with_their_range(bench):
     # the median of the per-round ratios, not the ratio of the medians (3000 / 300 here by coincidence)
     theirs["us_per_spot_rounds"] = [1100.0, 3000.0, 6000.0]
     assert bench.ratio(theirs, ours)[0] == pytest.approx(11.0)
+
+
+def test_summary_names_the_fastest_row_by_its_label(bench):
+    # Two "auto" rows differ in their tolerance: the summary names the row by its label, not a name prefix.
+    rows = {
+        "doublespot SpotModel (pupil_samples='auto' -> N 96, x)": dict(_row(200.0, 1e-6, 96), label="auto -> N 96"),
+        "doublespot SpotModel (pupil_samples='auto', alias_tolerance 1e-05 -> N 64, x)":
+            dict(_row(100.0, 2e-5, 64), label="auto at 1e-05 -> N 64"),
+        "poppy matrix_dft (N 128, 4x4)": _row(3000.0, 6e-5, 128, True, 4),
+        "poppy matrix_dft (N 64, 4x4)": _row(700.0, 6e-5, 64, True, 4),
+    }
+    lines = bench.summary_lines(rows)
+    assert "30.0 x the spot model's fastest (auto at 1e-05 -> N 64)" in lines[1]
+    assert len(lines) == 3      # no poppy row at N 96: that grid is not summarised
+    assert "7.0 x the spot model's fastest (auto at 1e-05 -> N 64), 7.0 x the spot model on the same grid." in lines[2]
