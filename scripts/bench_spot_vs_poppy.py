@@ -177,6 +177,7 @@ def summary_lines(rows: dict, limit_px: float = 1e-4) -> list[str]:
         return [f"No doublespot row reaches <= {limit_px:g} px centroid error; see the table."]
     fastest_key = min(ours_ok, key=lambda k: ours_ok[k]["us_per_spot"])
     fastest = ours_ok[fastest_key]
+    label = fastest.get("label") or fastest_key.split("(")[1].split(",")[0]
     out = []
     grids = [pn for pn in POPPY_N if any(r.get("poppy") and r["pupil_samples"] == pn for r in rows.values())]
     for pn in grids:                                                      # the grids the report timed poppy on
@@ -186,7 +187,6 @@ def summary_lines(rows: dict, limit_px: float = 1e-4) -> list[str]:
             continue
         best = min(theirs, key=lambda r: r["us_per_spot"])
         same = [r for r in ours_ok.values() if r["pupil_samples"] == pn]
-        label = fastest.get("label") or fastest_key.split("(")[1].split(",")[0]
         line = (f"- poppy at N {pn}, its fastest at <= {limit_px:g} px ({best['q']}x{best['q']}, "
                 f"{best['us_per_spot']:.0f} us): {_ratio_text(best, fastest)} the spot "
                 f"model's fastest ({label})")
