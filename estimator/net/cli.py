@@ -29,6 +29,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-dropout", action="store_true",
                         help="train with every dropout rate at 0 (for fine-tuning to sub-0.1 px labels, where the "
                              "train-mode noise of dropout exceeds the error to remove; docs/finetune.md)")
+    parser.add_argument("--precision", choices=("float32", "bfloat16"), default="float32",
+                        help="arithmetic of the training forward pass: float32 (default) or bfloat16 (torch.autocast; "
+                             "weights, optimizer, loss and validation stay float32) where the device computes it "
+                             "natively, refused elsewhere (docs/network.md, Training in bfloat16)")
     parser.add_argument("--seed", type=int, default=0, help="seed of initialisation, dropout, shuffling, noise")
     parser.add_argument("--limit", type=int, default=None, help="use only the first N samples of each split")
     parser.add_argument("--device", default="cpu", help="'cpu' (default) or 'cuda'")
@@ -71,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         init_checkpoint=args.init,
         nll_beta=args.nll_beta,
+        precision=args.precision,
     )
     result = train(config, resume=args.resume, overwrite=args.overwrite)
     print(

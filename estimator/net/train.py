@@ -47,6 +47,7 @@ from estimator.net.data import (
     manifest_hash,
 )
 from estimator.net.model import N_ABERRATION, AberrationConditionedNet, NetConfig, Normalisation
+from estimator.net.predict import PRECISIONS, native_bfloat16
 from estimator.net.size import count_parameters
 from simulator import validate
 from simulator.io.atomic import save_figure
@@ -87,6 +88,15 @@ class TrainConfig:
     init_checkpoint: str | None = None
     init_sha256: str | None = None
     nll_beta: float = 0.0
+    precision: str = "float32"
+    """Arithmetic of the training forward pass. ``"float32"`` (default). ``"bfloat16"``: the forward pass
+    under :func:`torch.autocast` (convolutions, attention and linear layers in bfloat16, 8 significant bits),
+    for speed on a device that computes it natively (:func:`estimator.net.predict.native_bfloat16`; refused
+    elsewhere, where it is emulated and slower). The weights, the AdamW moments and updates, the loss and
+    its reduction stay float32, and validation (and so the choice of ``best.pt``) runs in float32: the
+    rounding enters only each step's gradient, as a small noise on top of the mini-batch's own (measured
+    against a float32 run on the same data: docs/network.md, "Training in bfloat16"). The checkpoint is
+    float32 and predicts in float32 like any other."""
 
     def __post_init__(self) -> None:
         validate.integer("TrainConfig.epochs", self.epochs, 1)
@@ -106,6 +116,7 @@ class TrainConfig:
         object.__setattr__(self, "betas", tuple(float(b) for b in betas))
         validate.number("TrainConfig.condition_noise", self.condition_noise, 0.0, 1.0, high_open=True)
         validate.number("TrainConfig.nll_beta", self.nll_beta, 0.0, 1.0)
+        validate.choice("TrainConfig.precision", self.precision, PRECISIONS)
         validate.integer("TrainConfig.patience", self.patience, 1)
         for name in ("limit", "threads"):
             if getattr(self, name) is not None:
@@ -357,6 +368,9 @@ def train(config: TrainConfig, resume: bool = False, overwrite: bool = False) ->
     if state is None and config.init_checkpoint is not None:
         init, config = initial_state(config)
     device = _device(config.device)
+    if config.precision == "bfloat16" and not native_bfloat16(device):
+        raise validate.fail("TrainConfig.precision", f"'float32' on device {config.device!r}, which has no native "
+                            "bfloat16 arithmetic (emulated bfloat16 is slower than float32)", config.precision)
     verify_dataset(config.data_dir, ("train", "val"))
     if overwrite:
         clear_run(out_dir, run_files, keep=config.init_checkpoint)
@@ -514,7 +528,9 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             bias = train_set.bias_px[idx]
             condition = perturb_condition(train_set.seidel[idx], config.condition_noise, noise_gen,
                                           N_ABERRATION if robust else None)
-            pred = model(train_set.windows[idx], condition)
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=config.precision == "bfloat16"):
+                pred = model(train_set.windows[idx], condition)
+            pred = pred.float()
             if robust:
                 loss = gaussian_nll(pred, bias, model.bias_scale_px, config.nll_beta)
                 sq = float(((pred[:, :2].detach() - bias) ** 2).sum(dim=1).mean())
