@@ -44,7 +44,7 @@ step onnx-net python scripts/bench_onnx.py --checkpoint "$ck"
 step onnx-net-paper python scripts/bench_onnx.py --checkpoint estimator/net/checkpoints/net-paper.pt \
     --out docs/benchmarks/onnx-net-paper
 step tail-bright python scripts/net_tail_check.py
-step tail-faint python scripts/net_tail_check.py --data data/ds50k --snr-min 5 --snr-max 10
+step tail-faint python scripts/net_tail_check.py --data data/ds50k --snr-min 5 --snr-max 10 --compare mle,net-paper,atcog-mc
 step start python scripts/net_start_check.py
 step symmetry python scripts/net_symmetry_check.py
 step prior-error python scripts/prior_error_check.py

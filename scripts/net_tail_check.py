@@ -5,11 +5,13 @@ For the test spots of a data set with peak SNR in ``[--snr-min, --snr-max)`` dB,
 error of the estimator's position, the share of the summed squared error carried by the worst 0.1 / 0.5 /
 1 / 2 / 5 % of the spots with the RMS of the rest, the RMS against the bound per quartile of the prior's
 norm ``|S|``, and the worst ``--show`` spots (error, sigma, largest ``|S_i|``, offset of the truth from the
-window centre). A median
+window centre). With ``--compare mle,net-paper`` the same spots are also estimated by those estimators
+(same priors and azimuths), whose error on each listed spot and RMS on the worst 0.5 % of the spots are
+printed beside the estimator's: whether another estimator locates the spots this one misses. A median
 near the bound with an RMS far above it means a heavy tail, not a uniformly imprecise estimator.
 
     python scripts/net_tail_check.py [--data data/ds-ext150k] [--snr-min 30] [--snr-max 100] [--n 3000]
-        [--estimator net] [--set net.checkpoint=PATH] [--show 10]
+        [--estimator net] [--set net.checkpoint=PATH] [--show 10] [--compare mle,net-paper]
 """
 from __future__ import annotations
 
@@ -46,6 +48,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--set", action="append", default=[], metavar="NAME.KEY=VALUE",
                         help="estimator option, e.g. net.checkpoint=runs/net/best.pt (repeatable)")
     parser.add_argument("--show", type=int, default=10, help="worst spots listed (default 10)")
+    parser.add_argument("--compare", default="", metavar="NAMES",
+                        help="comma-separated estimators also run on the same spots, e.g. mle,net-paper (their "
+                             "error on the worst spots is printed beside the estimator's; --set applies to them)")
     args = parser.parse_args(argv)
     if not args.snr_min < args.snr_max:
         parser.error(f"--snr-min {args.snr_min:g} must be below --snr-max {args.snr_max:g}")
@@ -62,8 +67,10 @@ def main(argv: list[str] | None = None) -> int:
     from simulator.dataset.model import Dataset
 
     try:  # bad names, options, checkpoints and data folders: one line, exit 2, before any work
-        options = parse_overrides(args.set).get(args.estimator, {})
-        est = estimator.get(args.estimator, **options)
+        overrides = parse_overrides(args.set)
+        est = estimator.get(args.estimator, **overrides.get(args.estimator, {}))
+        compare_names = [n.strip() for n in args.compare.split(",") if n.strip()]
+        others = {n: estimator.get(n, **overrides.get(n, {})) for n in compare_names}
         data = Dataset.open(args.data)  # every shard below is read through its manifest and checked by sha256
         entries = data.entries("test")
     except (ValueError, OSError) as err:
@@ -105,13 +112,28 @@ def main(argv: list[str] | None = None) -> int:
         bound = float(np.sqrt((sigma[mask] ** 2).sum(axis=1).mean()))
         print(f"| {edges[k]:.1f}-{edges[k + 1]:.1f} | {int(mask.sum())} | {part:.4f} | {part / bound:.2f} | "
               f"{squared[mask].sum() / squared.sum():.2f} |")
-    print(f"worst {args.show}: error px | sigma x, y px | largest |S_i| rad | truth - centre px | flags")
+    other_errors = {}
+    for name, other in others.items():
+        xy = other.estimate(spots["windows"].astype(np.float64), spots["seidel"], azimuth_rad=azimuth).xy
+        other_errors[name] = np.sqrt(((xy - spots["truth_xy"]) ** 2).sum(axis=1))
+    worst = np.argsort(-squared)
+    if other_errors:
+        k = max(1, int(round(0.005 * len(squared))))
+        rms_of = {n: float(np.sqrt((e[worst[:k]] ** 2).mean())) for n, e in other_errors.items()}
+        rms_all = {n: float(np.sqrt((e ** 2).mean())) for n, e in other_errors.items()}
+        print(f"on the worst 0.5 % of {args.estimator}'s spots ({k}): RMS {args.estimator} "
+              f"{float(np.sqrt(squared[worst[:k]].mean())):.4f} px, "
+              + ", ".join(f"{n} {v:.4f} px" for n, v in rms_of.items())
+              + "; on all: " + ", ".join(f"{n} {v:.4f} px ({v / crlb:.2f} x)" for n, v in rms_all.items()))
+    extra = "".join(f" | {n} error px" for n in other_errors)
+    print(f"worst {args.show}: error px | sigma x, y px | largest |S_i| rad | truth - centre px | flags{extra}")
     centre = (spots["windows"].shape[-1] - 1) / 2.0
-    for i in np.argsort(-squared)[:args.show]:
+    for i in worst[:args.show]:
         s = "-" if result.sigma_xy is None else f"{result.sigma_xy[i, 0]:.3f}, {result.sigma_xy[i, 1]:.3f}"
         off = spots["truth_xy"][i] - centre
+        cols = "".join(f" | {e[i]:.3f}" for e in other_errors.values())
         print(f"{np.sqrt(squared[i]):.3f} | {s} | {np.abs(spots['seidel'][i]).max():.1f} | "
-              f"({off[0]:+.1f}, {off[1]:+.1f}) | {int(result.flags[i])}")
+              f"({off[0]:+.1f}, {off[1]:+.1f}) | {int(result.flags[i])}{cols}")
     return 0
 
 

@@ -13,3 +13,10 @@ def test_tail_shares_of_one_outlier_among_equal_errors():
     assert q == 0.001 and np.isclose(share, 1000 / 1999) and rest == 1.0
     q, share, rest = module.tail_shares(squared, (0.01,))[0]
     assert np.isclose(share, (1000 + 9) / 1999) and rest == 1.0
+
+
+def test_an_unknown_estimator_to_compare_is_refused_in_one_line_before_any_data_is_read(tmp_path, capsys):
+    module = load_script("net_tail_check")
+    assert module.main(["--data", str(tmp_path / "absent"), "--compare", "mle,no-such-estimator"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("net_tail_check:") and "no-such-estimator" in err and "\n" not in err
