@@ -94,8 +94,8 @@ class TrainConfig:
     for speed on a device that computes it natively (:func:`estimator.net.predict.native_bfloat16`; refused
     elsewhere, where it is emulated and slower). The weights, the AdamW moments and updates, the loss and
     its reduction stay float32, and validation (and so the choice of ``best.pt``) runs in float32: the
-    rounding enters only each step's gradient, as a small noise on top of the mini-batch's own (measured
-    against a float32 run on the same data: docs/network.md, "Training in bfloat16"). The checkpoint is
+    rounding enters only each step's gradient (its cost in speed and validation NLL, measured against a
+    float32 run on the same data and start: docs/network.md, "Training in bfloat16"). The checkpoint is
     float32 and predicts in float32 like any other."""
 
     def __post_init__(self) -> None:
