@@ -24,6 +24,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 SHARES = (0.001, 0.005, 0.01, 0.02, 0.05)
 
 
+def worst_count(fraction: float, n: int) -> int:
+    """How many of ``n`` spots are "the worst ``fraction``" (at least one)."""
+    return max(1, int(round(fraction * n)))
+
+
 def tail_shares(squared: "np.ndarray", shares=SHARES) -> list[tuple[float, float, float]]:  # noqa: F821
     """``(fraction, share of the summed squared error, RMS of the rest)`` for the worst ``fraction`` of spots."""
     import numpy as np
@@ -32,7 +37,7 @@ def tail_shares(squared: "np.ndarray", shares=SHARES) -> list[tuple[float, float
     total = order.sum()
     out = []
     for q in shares:
-        k = max(1, int(round(q * len(order))))
+        k = worst_count(q, len(order))
         rest = order[k:]
         out.append((q, float(order[:k].sum() / total), float(np.sqrt(rest.mean())) if rest.size else float("nan")))
     return out
@@ -90,7 +95,8 @@ def main(argv: list[str] | None = None) -> int:
     if len(spots.get("windows", ())) == 0:
         parser.error(f"no test spot of {args.data} between {args.snr_min:g} and {args.snr_max:g} dB")
     azimuth = spots.get("azimuth_rad")
-    result = est.estimate(spots["windows"].astype(np.float64), spots["seidel"], azimuth_rad=azimuth)
+    windows = spots["windows"].astype(np.float64)
+    result = est.estimate(windows, spots["seidel"], azimuth_rad=azimuth)
     err = result.xy - spots["truth_xy"]
     squared = (err ** 2).sum(axis=1)
     sigma = bound_at_truth(spots, spot_model(dataset_config(dict(data.manifest.config))))
@@ -114,11 +120,11 @@ def main(argv: list[str] | None = None) -> int:
               f"{squared[mask].sum() / squared.sum():.2f} |")
     other_errors = {}
     for name, other in others.items():
-        xy = other.estimate(spots["windows"].astype(np.float64), spots["seidel"], azimuth_rad=azimuth).xy
+        xy = other.estimate(windows, spots["seidel"], azimuth_rad=azimuth).xy
         other_errors[name] = np.sqrt(((xy - spots["truth_xy"]) ** 2).sum(axis=1))
     worst = np.argsort(-squared)
     if other_errors:
-        k = max(1, int(round(0.005 * len(squared))))
+        k = worst_count(0.005, len(squared))
         rms_of = {n: float(np.sqrt((e[worst[:k]] ** 2).mean())) for n, e in other_errors.items()}
         rms_all = {n: float(np.sqrt((e ** 2).mean())) for n, e in other_errors.items()}
         print(f"on the worst 0.5 % of {args.estimator}'s spots ({k}): RMS {args.estimator} "

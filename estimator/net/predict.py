@@ -69,6 +69,16 @@ def native_bfloat16(device: torch.device) -> bool:
     return bool(torch.backends.mkldnn.is_available() and torch.ops.mkldnn._is_mkldnn_bf16_supported())
 
 
+def require_native(name: str, precision: str, device: str | torch.device) -> None:
+    """Refuse ``precision="bfloat16"`` on a ``device`` without native bfloat16 (:func:`native_bfloat16`), where
+    it would run slower than float32; ``name`` is the argument or field the one-line message names (the
+    predictor's ``precision``, training's ``TrainConfig.precision``)."""
+    if precision == "bfloat16" and not native_bfloat16(torch.device(device)):
+        raise ValueError(f"{name} = 'bfloat16': device {str(device)!r} has no native bfloat16 arithmetic "
+                         "(a CPU needs AVX512-BF16 or AMX), where it would run slower than 'float32'; "
+                         "use 'float32'")
+
+
 class NetPredictor:
     """Load a checkpoint and correct CoG positions with the predicted bias.
 
@@ -103,10 +113,7 @@ class NetPredictor:
             raise ValueError(f"precision = {precision!r}: must be one of {', '.join(PRECISIONS)}")
         if device.startswith("cuda") and not torch.cuda.is_available():
             raise ValueError(f"device = {device!r}: CUDA is not available on this machine; use 'cpu'")
-        if precision == "bfloat16" and not native_bfloat16(torch.device(device)):
-            raise ValueError(f"precision = 'bfloat16': device {device!r} has no native bfloat16 arithmetic "
-                             "(a CPU needs AVX512-BF16 or AMX), where it would run slower than 'float32'; "
-                             "use 'float32'")
+        require_native("precision", precision, device)
         #: Arithmetic of the forward pass (:data:`PRECISIONS`).
         self.precision = precision
         state = load_checkpoint(checkpoint)

@@ -47,7 +47,7 @@ from estimator.net.data import (
     manifest_hash,
 )
 from estimator.net.model import N_ABERRATION, AberrationConditionedNet, NetConfig, Normalisation
-from estimator.net.predict import PRECISIONS, native_bfloat16
+from estimator.net.predict import PRECISIONS, require_native
 from estimator.net.size import count_parameters
 from simulator import validate
 from simulator.io.atomic import save_figure
@@ -91,7 +91,7 @@ class TrainConfig:
     precision: str = "float32"
     """Arithmetic of the training forward pass. ``"float32"`` (default). ``"bfloat16"``: the forward pass
     under :func:`torch.autocast` (convolutions, attention and linear layers in bfloat16, 8 significant bits),
-    for speed on a device that computes it natively (:func:`estimator.net.predict.native_bfloat16`; refused
+    for speed on a device that computes it natively (:func:`estimator.net.predict.require_native`; refused
     elsewhere, where it is emulated and slower). The weights, the AdamW moments and updates, the loss and
     its reduction stay float32, and validation (and so the choice of ``best.pt``) runs in float32: the
     rounding enters only each step's gradient (its cost in speed and validation NLL, measured against a
@@ -368,9 +368,7 @@ def train(config: TrainConfig, resume: bool = False, overwrite: bool = False) ->
     if state is None and config.init_checkpoint is not None:
         init, config = initial_state(config)
     device = _device(config.device)
-    if config.precision == "bfloat16" and not native_bfloat16(device):
-        raise validate.fail("TrainConfig.precision", f"'float32' on device {config.device!r}, which has no native "
-                            "bfloat16 arithmetic (emulated bfloat16 is slower than float32)", config.precision)
+    require_native("TrainConfig.precision", config.precision, device)
     verify_dataset(config.data_dir, ("train", "val"))
     if overwrite:
         clear_run(out_dir, run_files, keep=config.init_checkpoint)

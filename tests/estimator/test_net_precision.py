@@ -52,8 +52,6 @@ def test_bfloat16_positions_stay_close_to_float32(name):
 
 
 def _tiny_data(root: Path) -> Path:
-    import math
-
     from simulator.dataset.config import DatasetConfig
     from simulator.dataset.generate import generate
 
@@ -82,7 +80,7 @@ def test_training_precision_is_checked_by_name(tmp_path):
 def test_bfloat16_training_is_refused_without_native_support_before_any_data_is_read(tmp_path, monkeypatch):
     from estimator.net import train
 
-    monkeypatch.setattr(train, "native_bfloat16", lambda device: False)
+    monkeypatch.setattr(predict, "native_bfloat16", lambda device: False)
     with pytest.raises(ValueError, match="TrainConfig.precision.*no native bfloat16"):
         train.train(_tiny_config(tmp_path / "no-such-data", tmp_path / "run", "bfloat16"))
     assert not (tmp_path / "run").exists()
