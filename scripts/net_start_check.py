@@ -6,7 +6,10 @@ For the test spots of a data set below ``--snr-max`` dB (default 10: the faint b
 (px) of the robust start (the adaptive-threshold CoG, tilt removed) and of the network's position, and per
 axis the correlation and least-squares slope of the network's error on the start's. A slope near 1 means
 the start's scatter passes into the position unchanged (a network that cannot see the start; see
-``NetConfig.start_input`` and docs/network.md); near 0, the network locates the spot on its own.
+``NetConfig.start_input`` and docs/network.md); near 0, the network locates the spot on its own. For a
+network with the start input it then gives the network a better start, the MLE's position (tilt added,
+the start features set to match), and prints the RMS error of the positions that follow: if the network
+locates the spot from the window, they barely change, and its misses are its own, not its start's.
 
     python scripts/net_start_check.py [--checkpoint estimator/net/checkpoints/net.pt] [--data data/ds50k]
         [--snr-max 10] [--n 800]
@@ -59,6 +62,19 @@ def main(argv: list[str] | None = None) -> int:
         corr = float(np.corrcoef(e_start[:, k], e_net[:, k])[0, 1])
         slope = float(np.polyfit(e_start[:, k], e_net[:, k], 1)[0])
         print(f"{axis}: correlation {corr:.3f}, slope {slope:.3f} of the network's error on the start's")
+    if predictor.model.config.start_input:
+        import estimator
+        from estimator.net.model import N_CONDITION_ROBUST, START_SCALE_PX, WINDOW_PX
+
+        mle = estimator.get("mle").estimate(w, s, azimuth_rad=phi).xy
+        swap = prepare(w, s, phi, predictor.pixels_per_lambda_f_over_d, start_input=True)
+        begin = mle + swap.tilt_xy
+        condition = swap.condition.copy()
+        condition[:, N_CONDITION_ROBUST:] = (begin - (WINDOW_PX - 1) / 2.0) / START_SCALE_PX
+        raw = predictor.forward_prepared(swap.windows, condition)
+        e_swap = begin + raw[:, :2] - swap.tilt_xy - t
+        print(f"started at the MLE's position (RMS error {rms(mle - t):.3f} px) instead: network "
+              f"{rms(e_swap):.3f} px (with its own start {rms(e_net):.3f} px)")
     return 0
 
 

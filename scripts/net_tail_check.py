@@ -4,7 +4,8 @@
 For the test spots of a data set with peak SNR in ``[--snr-min, --snr-max)`` dB, prints the RMS and median
 error of the estimator's position, the share of the summed squared error carried by the worst 0.1 / 0.5 /
 1 / 2 / 5 % of the spots with the RMS of the rest, the RMS against the bound per quartile of the prior's
-norm ``|S|``, and the worst ``--show`` spots (error, sigma, largest ``|S_i|``, offset of the truth from the
+norm ``|S|`` and per band of the offset of the spot's light (the truth moved by the tilt) from the
+window centre (the larger axis), and the worst ``--show`` spots (error, sigma, largest ``|S_i|``, offset of the truth from the
 window centre). With ``--compare mle,net-paper`` the same spots are also estimated by those estimators
 (same priors and azimuths), whose error on each listed spot and RMS on the worst 0.5 % of the spots are
 printed beside the estimator's: whether another estimator locates the spots this one misses. A median
@@ -22,6 +23,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 SHARES = (0.001, 0.005, 0.01, 0.02, 0.05)
+OFFSET_BANDS = ((0.0, 2.0), (2.0, 4.0), (4.0, 6.0), (6.0, 8.0), (8.0, 16.0))
+"""Bands (px) of the light's offset from the window centre (larger axis) in the offset table."""
 
 
 def worst_count(fraction: float, n: int) -> int:
@@ -68,6 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     from estimator.evaluate.cli import parse_overrides
     from estimator.evaluate.conditions import dataset_config
     from estimator.evaluate.runner import bound_at_truth
+    from estimator.net.inputs import tilt_shift_px
     from simulator.dataset.generate import spot_model
     from simulator.dataset.model import Dataset
 
@@ -122,6 +126,21 @@ def main(argv: list[str] | None = None) -> int:
     for name, other in others.items():
         xy = other.estimate(windows, spots["seidel"], azimuth_rad=azimuth).xy
         other_errors[name] = np.sqrt(((xy - spots["truth_xy"]) ** 2).sum(axis=1))
+    p = float(dataset_config(dict(data.manifest.config)).pixels_per_lambda_f_over_d)
+    phi = np.zeros(len(squared)) if azimuth is None else azimuth
+    light = spots["truth_xy"] + tilt_shift_px(spots["seidel"], phi, p) - (windows.shape[-1] - 1) / 2.0
+    band_of = np.abs(light).max(axis=1)
+    print("| light's offset from the centre px | spots | RMS / their bound | share of the squared error"
+          + "".join(f" | {n} RMS / bound" for n in other_errors) + " |")
+    print("|---|---|---|---" + "|---" * len(other_errors) + "|")
+    for lo, hi in OFFSET_BANDS:
+        mask = (band_of >= lo) & (band_of < hi)
+        if not mask.any():
+            continue
+        bound2 = float((sigma[mask] ** 2).sum(axis=1).mean())
+        cols = "".join(f" | {np.sqrt((e[mask] ** 2).mean() / bound2):.2f}" for e in other_errors.values())
+        print(f"| {lo:g}-{hi:g} | {int(mask.sum())} | {np.sqrt(squared[mask].mean() / bound2):.2f} | "
+              f"{squared[mask].sum() / squared.sum():.2f}{cols} |")
     worst = np.argsort(-squared)
     if other_errors:
         k = worst_count(0.005, len(squared))

@@ -26,6 +26,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              "--init from a network without it starts with those inputs' weights at 0")
     parser.add_argument("--nll-beta", type=float, default=0.0,
                         help="robust design: beta of the beta-NLL loss, 0 = plain Gaussian NLL (default 0)")
+    parser.add_argument("--edge-weight", type=float, default=1.0,
+                        help="robust design with --start-input: loss weight of the training spots whose start lies "
+                             "more than --edge-px from the window centre (a function of the window, not the label; "
+                             "weights scaled to a mean of 1; default 1 = all alike; docs/network.md)")
+    parser.add_argument("--edge-px", type=float, default=6.0,
+                        help="distance (px, either axis) of the start from the window centre beyond which "
+                             "--edge-weight applies (default 6)")
     parser.add_argument("--no-dropout", action="store_true",
                         help="train with every dropout rate at 0 (for fine-tuning to sub-0.1 px labels, where the "
                              "train-mode noise of dropout exceeds the error to remove; docs/finetune.md)")
@@ -75,6 +82,8 @@ def run(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         init_checkpoint=args.init,
         nll_beta=args.nll_beta,
+        edge_weight=args.edge_weight,
+        edge_px=args.edge_px,
         precision=args.precision,
     )
     result = train(config, resume=args.resume, overwrite=args.overwrite)

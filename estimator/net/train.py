@@ -46,7 +46,15 @@ from estimator.net.data import (
     load_split,
     manifest_hash,
 )
-from estimator.net.model import N_ABERRATION, AberrationConditionedNet, NetConfig, Normalisation
+from estimator.net.model import (
+    N_ABERRATION,
+    N_CONDITION_ROBUST,
+    START_SCALE_PX,
+    WINDOW_PX,
+    AberrationConditionedNet,
+    NetConfig,
+    Normalisation,
+)
 from estimator.net.predict import PRECISIONS, require_native
 from estimator.net.size import count_parameters
 from simulator import validate
@@ -88,6 +96,17 @@ class TrainConfig:
     init_checkpoint: str | None = None
     init_sha256: str | None = None
     nll_beta: float = 0.0
+    edge_weight: float = 1.0
+    """Robust design with ``NetConfig.start_input`` only: the loss weight of the training spots whose robust
+    start lies more than ``edge_px`` from the window centre on either axis (1 = every spot alike). The
+    weight is a function of the window alone (the start is), not of the label, so for each input the
+    minimiser of the weighted NLL is the same as the plain NLL's: it moves the network's capacity towards
+    spots near the window's edge, where the shipped network is furthest from the bound, without biasing
+    any position. The weights are scaled to a mean of 1 over the training split, so the learning rate keeps
+    its meaning; validation (and the choice of ``best.pt``) uses the plain NLL (docs/network.md)."""
+    edge_px: float = 6.0
+    """Distance (px) of the robust start from the window centre, on either axis, beyond which a training
+    spot takes ``edge_weight``."""
     precision: str = "float32"
     """Arithmetic of the training forward pass. ``"float32"`` (default). ``"bfloat16"``: the forward pass
     under :func:`torch.autocast` (convolutions, attention and linear layers in bfloat16, 8 significant bits),
@@ -116,6 +135,11 @@ class TrainConfig:
         object.__setattr__(self, "betas", tuple(float(b) for b in betas))
         validate.number("TrainConfig.condition_noise", self.condition_noise, 0.0, 1.0, high_open=True)
         validate.number("TrainConfig.nll_beta", self.nll_beta, 0.0, 1.0)
+        validate.number("TrainConfig.edge_weight", self.edge_weight, 0.0, 100.0, low_open=True)
+        validate.number("TrainConfig.edge_px", self.edge_px, 0.0, WINDOW_PX / 2.0, low_open=True, high_open=True)
+        if self.edge_weight != 1.0 and not (self.net.design == "robust" and self.net.start_input):
+            raise validate.fail("TrainConfig.edge_weight", "1 unless the network is robust with start_input "
+                                "(--design robust --start-input)", self.edge_weight)
         validate.choice("TrainConfig.precision", self.precision, PRECISIONS)
         validate.integer("TrainConfig.patience", self.patience, 1)
         for name in ("limit", "threads"):
@@ -193,20 +217,40 @@ def perturb_condition(seidel: torch.Tensor, gamma: float, generator: torch.Gener
     return seidel * (1.0 + gamma * eps)
 
 
-def gaussian_nll(pred: torch.Tensor, target_px: torch.Tensor, scale_px: torch.Tensor, beta: float = 0.0) -> torch.Tensor:
+def gaussian_nll(pred: torch.Tensor, target_px: torch.Tensor, scale_px: torch.Tensor, beta: float = 0.0,
+                 weight: torch.Tensor | None = None) -> torch.Tensor:
     """Per-axis Gaussian negative log-likelihood of the robust design's ``(B, 4)`` output (offset px, log
     sigma px), mean over samples of the sum over axes of ``((t - mu) / sigma)^2 / 2 + log(sigma / scale)``.
 
     Errors count in units of the predicted sigma, so a high-SNR spot whose error should be 0.005 px weighs
     as much as a faint one at 0.5 px (the weighting of RMSE / CRLB). ``beta > 0`` multiplies each term by
     ``sigma^(2 beta)`` (held constant in the gradient; beta-NLL) to lean towards the plain MSE. The log
-    sigma is clamped to [1e-5, 1e2] px."""
+    sigma is clamped to [1e-5, 1e2] px. ``weight`` (``(B,)``, optional) multiplies each sample's term before
+    the mean (:attr:`TrainConfig.edge_weight`)."""
     log_sigma = pred[:, 2:].clamp(math.log(1e-5), math.log(1e2))
     z = (target_px - pred[:, :2]) / torch.exp(log_sigma)
     terms = 0.5 * z.pow(2) + log_sigma - torch.log(scale_px)
     if beta > 0.0:
         terms = terms * torch.exp(2.0 * beta * log_sigma).detach() / scale_px.pow(2 * beta)
-    return terms.sum(dim=1).mean()
+    per_sample = terms.sum(dim=1)
+    return (per_sample if weight is None else per_sample * weight).mean()
+
+
+def edge_weights(condition: torch.Tensor, edge_weight: float, edge_px: float) -> torch.Tensor:
+    """``(n,)`` float32 loss weights of a robust split with the start features (``condition`` ``(n, 10)``):
+    ``edge_weight`` where the start lies more than ``edge_px`` from the window centre on either axis, 1
+    elsewhere, scaled to a mean of 1 (:attr:`TrainConfig.edge_weight`)."""
+    weight = torch.where(edge_mask(condition, edge_px), torch.tensor(float(edge_weight)), torch.tensor(1.0))
+    return (weight / weight.mean()).to(torch.float32)
+
+
+def edge_mask(condition: torch.Tensor, edge_px: float) -> torch.Tensor:
+    """``(n,)`` bool: the robust start (the start features of ``condition``, ``(n, 10)``) lies more than
+    ``edge_px`` from the window centre on either axis."""
+    if condition.shape[1] != N_CONDITION_ROBUST + 2:
+        raise ValueError(f"condition: {condition.shape[1]} columns; the edge weight needs the start features "
+                         f"({N_CONDITION_ROBUST + 2})")
+    return condition[:, N_CONDITION_ROBUST:].abs().amax(dim=1) * START_SCALE_PX > edge_px
 
 
 def bias_loss(pred_px: torch.Tensor, bias_px: torch.Tensor, scale_px: torch.Tensor) -> torch.Tensor:
@@ -215,32 +259,34 @@ def bias_loss(pred_px: torch.Tensor, bias_px: torch.Tensor, scale_px: torch.Tens
 
 
 @torch.no_grad()
-def rmse_px(model: AberrationConditionedNet, data: SpotTensors, batch_size: int = 1024) -> float:
-    """Radial RMSE in pixels, ``sqrt(mean(ex^2 + ey^2))``, of the predicted bias on ``data`` (eval mode)."""
+def validation_metrics(model: AberrationConditionedNet, data: SpotTensors, nll: bool,
+                       batch_size: int = 1024) -> tuple[float, float | None]:
+    """One eval-mode pass over ``data``: the radial RMSE in pixels, ``sqrt(mean(ex^2 + ey^2))``, of the
+    predicted bias (or offset), and with ``nll`` the mean per-spot Gaussian NLL (:func:`gaussian_nll`, beta
+    0; the robust design's selection metric, which weighs every spot by its own predicted sigma), else None."""
     was_training = model.training
     model.eval()
     total = torch.zeros((), dtype=torch.float64)
-    for start in range(0, len(data), batch_size):
-        pred = model(data.windows[start : start + batch_size], data.seidel[start : start + batch_size])[:, :2]
-        err = (pred - data.bias_px[start : start + batch_size]).to(torch.float64)
-        total += err.pow(2).sum().cpu()
-    model.train(was_training)
-    return math.sqrt(float(total) / max(1, len(data)))
-
-
-@torch.no_grad()
-def nll_score(model: AberrationConditionedNet, data: SpotTensors, batch_size: int = 1024) -> float:
-    """Mean per-spot Gaussian NLL (:func:`gaussian_nll`, beta 0) of a robust network on ``data`` (eval mode):
-    the robust design's selection metric, which weighs every spot by its own predicted sigma."""
-    was_training = model.training
-    model.eval()
-    total = 0.0
+    nll_total = 0.0
     for start in range(0, len(data), batch_size):
         pred = model(data.windows[start : start + batch_size], data.seidel[start : start + batch_size])
-        n = pred.shape[0]
-        total += float(gaussian_nll(pred, data.bias_px[start : start + batch_size], model.bias_scale_px)) * n
+        target = data.bias_px[start : start + batch_size]
+        total += (pred[:, :2] - target).to(torch.float64).pow(2).sum().cpu()
+        if nll:
+            nll_total += float(gaussian_nll(pred, target, model.bias_scale_px)) * pred.shape[0]
     model.train(was_training)
-    return total / max(1, len(data))
+    n = max(1, len(data))
+    return math.sqrt(float(total) / n), (nll_total / n if nll else None)
+
+
+def rmse_px(model: AberrationConditionedNet, data: SpotTensors, batch_size: int = 1024) -> float:
+    """Radial RMSE in pixels of the predicted bias on ``data`` (:func:`validation_metrics`)."""
+    return validation_metrics(model, data, False, batch_size)[0]
+
+
+def nll_score(model: AberrationConditionedNet, data: SpotTensors, batch_size: int = 1024) -> float:
+    """Mean per-spot Gaussian NLL of a robust network on ``data`` (:func:`validation_metrics`)."""
+    return validation_metrics(model, data, True, batch_size)[1]
 
 
 def initial_state(config: TrainConfig) -> tuple[dict[str, Any], TrainConfig]:
@@ -437,6 +483,9 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             "optics": {"pixels_per_lambda_f_over_d":
                        float(dataset_config(config.data_dir).get("pixels_per_lambda_f_over_d", 1.5))},
         }
+    weights = None
+    if robust and config.edge_weight != 1.0:
+        weights = edge_weights(train_set.seidel, config.edge_weight, config.edge_px).to(device)
     train_set, val_set = train_set.to(device), val_set.to(device)
 
     torch.manual_seed(config.seed)
@@ -463,8 +512,10 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
     init_val = init_score = None
     selection = "val_nll" if robust else "val_rmse_px"
 
-    def score_of(rmse: float) -> float:
-        return nll_score(model, val_set) if robust else rmse
+    def validate_now() -> tuple[float, float]:
+        """Validation RMSE and selection score (the NLL for the robust design, else the RMSE), one pass."""
+        rmse, nll = validation_metrics(model, val_set, robust)
+        return rmse, (nll if robust else rmse)
 
     best_score = math.inf
     if state is not None:
@@ -486,8 +537,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
     log_path = out_dir / LOG
     init_record = {}
     if init is not None and state is None:
-        init_val = rmse_px(model, val_set)
-        init_score = score_of(init_val)
+        init_val, init_score = validate_now()
         init_record = {"init_checkpoint": config.init_checkpoint, "init_sha256": config.init_sha256,
                        "init_val_rmse_px": init_val, "init_val_score": init_score, "selection": selection}
     _log(log_path, {
@@ -502,6 +552,8 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
         "n_train": len(train_set),
         "n_val": len(val_set),
         "parameters": count_parameters(model),
+        **({} if weights is None else
+           {"edge_fraction": float(edge_mask(train_set.seidel, config.edge_px).float().mean())}),
         "manifest_hash": data_hash,
         "normalisation": normalisation.to_dict(),
         "config": config.to_dict(),
@@ -530,7 +582,8 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
                 pred = model(train_set.windows[idx], condition)
             pred = pred.float()
             if robust:
-                loss = gaussian_nll(pred, bias, model.bias_scale_px, config.nll_beta)
+                loss = gaussian_nll(pred, bias, model.bias_scale_px, config.nll_beta,
+                                    None if weights is None else weights[idx])
                 sq = float(((pred[:, :2].detach() - bias) ** 2).sum(dim=1).mean())
             else:
                 loss = bias_loss(pred, bias, model.bias_scale_px)
@@ -544,8 +597,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             seen += n
             bar.set_postfix(loss=f"{loss_sum / seen:.4g}", val_rmse=f"{history[-1]['val_rmse_px']:.4g}"
                             if history else "-")
-        val_rmse = rmse_px(model, val_set)
-        val_score = score_of(val_rmse)
+        val_rmse, val_score = validate_now()
         last_epoch_s = time.perf_counter() - epoch_start
         record = {
             "event": "epoch",

@@ -1,6 +1,7 @@
 """The robust network design: its inputs, loss, training range, uncertainty, flags and the azimuth path."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,7 +15,7 @@ from estimator.net.checkpoint import save_checkpoint
 from estimator.net.inputs import prepare, tilt_shift_px
 from estimator.net.model import N_CONDITION_ROBUST, AberrationConditionedNet, NetConfig, Normalisation
 from estimator.net.predict import NetPredictor, out_of_range
-from estimator.net.train import TrainConfig, gaussian_nll, perturb_condition, train
+from estimator.net.train import TrainConfig, edge_weights, gaussian_nll, perturb_condition, train
 from simulator.dataset.config import DatasetConfig
 from simulator.dataset.generate import make_samples, spot_model
 from simulator.optics import SpotModel
@@ -79,6 +80,38 @@ def test_gaussian_nll_is_minimised_by_the_true_mean_and_sigma():
     assert abs(best - 2 * (math.log(0.3) + 0.5)) < 0.02
 
 
+def test_edge_weights_take_the_start_features_and_keep_a_mean_of_one():
+    c = torch.zeros(8, N_CONDITION_ROBUST + 2)
+    c[0, N_CONDITION_ROBUST] = 7.0 / 4.0            # start 7 px right of the centre (features are offset / 4 px)
+    c[1, N_CONDITION_ROBUST + 1] = -6.5 / 4.0       # 6.5 px below
+    c[2, N_CONDITION_ROBUST] = 5.9 / 4.0            # inside 6 px
+    w = edge_weights(c, 3.0, 6.0)
+    assert w.dtype == torch.float32 and abs(float(w.mean()) - 1.0) < 1e-6
+    np.testing.assert_allclose(w.numpy(), np.array([3, 3, 1, 1, 1, 1, 1, 1]) / 1.5, rtol=1e-6)
+    with pytest.raises(ValueError, match="start features"):
+        edge_weights(torch.zeros(4, N_CONDITION_ROBUST), 3.0, 6.0)
+
+
+def test_weighted_nll_is_the_weighted_mean_of_the_per_spot_terms():
+    torch.manual_seed(1)
+    pred, target = torch.randn(6, 4, dtype=torch.float64), torch.randn(6, 2, dtype=torch.float64)
+    scale = torch.tensor(0.5, dtype=torch.float64)
+    weight = torch.tensor([2.0, 0.5, 1.0, 1.0, 1.5, 0.0], dtype=torch.float64)
+    one_by_one = [float(gaussian_nll(pred[i:i + 1], target[i:i + 1], scale)) for i in range(6)]
+    assert abs(float(gaussian_nll(pred, target, scale, weight=weight)) - float(np.dot(weight, one_by_one)) / 6) < 1e-12
+    assert abs(float(gaussian_nll(pred, target, scale, weight=torch.ones(6, dtype=torch.float64)))
+               - float(gaussian_nll(pred, target, scale))) < 1e-12
+
+
+def test_edge_weight_is_refused_without_the_start_input(tmp_path):
+    with pytest.raises(ValueError, match="edge_weight"):
+        TrainConfig(data_dir="d", out_dir=str(tmp_path), net=TINY, edge_weight=3.0)
+    with pytest.raises(ValueError, match="edge_px"):
+        TrainConfig(data_dir="d", out_dir=str(tmp_path), net=dataclasses.replace(TINY, start_input=True),
+                    edge_weight=3.0, edge_px=16.0)
+    TrainConfig(data_dir="d", out_dir=str(tmp_path), net=dataclasses.replace(TINY, start_input=True), edge_weight=3.0)
+
+
 def test_condition_noise_spares_the_level_features():
     gen = torch.Generator().manual_seed(1)
     c = torch.ones(1000, N_CONDITION_ROBUST)
@@ -112,6 +145,19 @@ def robust_run(tmp_path_factory):
                       lr=3e-3, warmup_epochs=0.5, threads=1, progress=False, condition_noise=0.01)
     train(cfg)
     return root, config
+
+
+def test_edge_weighted_training_logs_the_weighted_fraction(robust_run, tmp_path):
+    import json
+
+    root, _ = robust_run
+    cfg = TrainConfig(data_dir=str(root / "data"), out_dir=str(tmp_path / "run"),
+                      net=dataclasses.replace(TINY, start_input=True), epochs=1, batch_size=16, lr=1e-3,
+                      warmup_epochs=0.0, threads=1, progress=False, condition_noise=0.0, edge_weight=3.0, edge_px=2.0)
+    result = train(cfg)
+    start = json.loads((tmp_path / "run" / "train_log.jsonl").read_text().splitlines()[0])
+    assert 0.0 < start["edge_fraction"] < 1.0 and start["config"]["edge_weight"] == 3.0
+    assert math.isfinite(result.best_val_rmse_px)
 
 
 def test_training_records_the_range_and_optics(robust_run):
