@@ -258,7 +258,8 @@ class MaximumLikelihood(Estimator):
         The starting point, one of :data:`START_POINTS` (module notes); default ``"model"``.
     batch_size : int
         Spots fitted together (1 to 2**20): it bounds the memory of a call (about 100 kB a spot with the
-        grid model); the results do not depend on it.
+        grid model); the results depend on it only through the rounding of the float32 model's
+        products, which BLAS may block differently for another number of spots (AVX2 CPUs: ~1e-7 px).
     """
 
     needs: ClassVar[frozenset[str]] = frozenset({PRIORS, AZIMUTH, OPTICS, NOISE})

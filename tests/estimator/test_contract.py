@@ -30,8 +30,20 @@ NOISELESS_TOL_PX = {"cog": 1e-9, "atcog": 1e-9, "iwcog": 1e-8, "windowed": 2e-4,
 DEFAULT_NOISELESS_TOL_PX = 0.05
 # The network runs in float32: torch's CPU kernels block a batch of one differently from a batch of
 # many, which changes the rounding of a bias of a few px by ~1e-7 px (float32 eps times the bias scale
-# and the accumulation depth); 1e-5 px bounds that with a margin. Everything else is float64: 1e-12.
+# and the accumulation depth); 1e-5 px bounds that with a margin. The MLE evaluates the spot model in
+# float32 (Numerics.dtype) through one BLAS product per batch (estimator.forward.ShiftForward). On an
+# AVX2 CPU without AVX-512, BLAS rounds one spot's rows differently when they sit in the product of a
+# batch of six (up to 3e-8 of the intensities, measured), and the fitted positions below differ by up to
+# 1.4e-7 px (none on an AVX-512 CPU); a fit that then stops one step earlier or later differs by less
+# than its step tolerance, xtol_px (1e-5 px, batch_tolerance). Everything else is float64: 1e-12.
 BATCH_TOL_PX = {"net": 1e-5, "net-paper": 1e-5, "net-notoken": 1e-5}
+
+
+def batch_tolerance(name: str, est: estimator.Estimator) -> float:
+    """How far a batch of one may lie from the same spot in a batch of many (notes above)."""
+    if name in BATCH_TOL_PX:
+        return BATCH_TOL_PX[name]
+    return float(getattr(est, "xtol_px", 1e-12)) if name == "mle" else 1e-12
 
 
 def noiseless_tolerance(name: str, est: estimator.Estimator) -> float:
@@ -90,7 +102,7 @@ class TestEstimatorContract:
         many = est.estimate(windows, priors)
         for k in range(6):
             one = est.estimate(windows[k : k + 1], priors[k : k + 1])
-            np.testing.assert_allclose(one.xy[0], many.xy[k], rtol=0, atol=BATCH_TOL_PX.get(name, 1e-12))
+            np.testing.assert_allclose(one.xy[0], many.xy[k], rtol=0, atol=batch_tolerance(name, est))
             assert one.flags[0] == many.flags[k]
 
     def test_origin_translation_translates_answer(self, name, spots):

@@ -18,6 +18,13 @@ from simulator.optics import Numerics, SpotModel
 FOUR_PI = 4 * math.pi
 
 
+def rounding_tol(dtype: str, scale: float) -> float:
+    """How far two evaluations of the same products in another batching may differ: BLAS rounds a spot's
+    rows in a product of another shape differently on some CPUs (AVX2 without AVX-512, measured up to 1e-6
+    of the peak in float32 and 1e-15 in float64), so "the same bytes" holds only to the dtype's rounding."""
+    return (1e-5 if dtype == "float32" else 1e-12) * scale
+
+
 def _cog(images: np.ndarray) -> np.ndarray:
     total = images.sum(axis=(1, 2))
     ar = np.arange(images.shape[-1])
@@ -51,7 +58,7 @@ def test_shift_forward_equals_the_spot_model_over_the_data_set_range(dtype):
     lean = ShiftForward(model, seidel, azimuth, chunk=5, cache_bytes=0, field_bytes=0)
     fresh = lean.jacobian(idx, xy)
     np.testing.assert_allclose(jac, fresh, rtol=0, atol=1e-6 * scale.max())
-    np.testing.assert_array_equal(lean.value(idx, xy), got)
+    np.testing.assert_allclose(lean.value(idx, xy), got, rtol=0, atol=rounding_tol(dtype, peak.max()))
 
 
 def test_mle_with_the_shift_forward_reaches_the_bound():
@@ -114,8 +121,8 @@ def test_grid_forward_equals_the_spot_model_over_the_data_set_range(dtype):
     both = grid.stacked(idx, xy)
     scale = np.abs(jac_ref).max(axis=(2, 3), keepdims=True)
     assert np.all(np.abs(both[:, 1:] - jac_ref) <= 1e-4 * scale)
-    np.testing.assert_array_equal(both[:, 0], grid.value(idx, xy))
-    np.testing.assert_array_equal(both[:, 1:], grid.jacobian(idx, xy))
+    np.testing.assert_allclose(both[:, 0], grid.value(idx, xy), rtol=0, atol=rounding_tol(dtype, peak.max()))
+    np.testing.assert_allclose(both[:, 1:], grid.jacobian(idx, xy), rtol=0, atol=rounding_tol(dtype, scale.max()))
 
 
 @pytest.mark.parametrize("optics", [(1.0, 0.5, True, 24), (0.8, 0.4, False, 32), (3.0, 0.6, False, 16)])
@@ -173,7 +180,7 @@ def test_mle_forward_models_give_the_same_fits():
 
 
 def test_mle_fits_a_batch_in_chunks_like_at_once():
-    """``batch_size`` only bounds memory: a batch fitted in chunks of 3 equals one fitted at once."""
+    """``batch_size`` only bounds memory: a batch fitted in chunks of 3 equals one fitted at once (to rounding)."""
     rng = np.random.default_rng(9)
     n = 8
     seidel = rng.uniform(-1.0, 1.0, (n, 5))
@@ -183,6 +190,16 @@ def test_mle_fits_a_batch_in_chunks_like_at_once():
     windows = rng.poisson(5e3 * image + 2.0) + rng.normal(0.0, 3.0, image.shape)
     windows[2] = 0.0                           # an empty window among them: flagged, not fitted
     a, b = one.fit(windows, seidel), MaximumLikelihood(batch_size=3).fit(windows, seidel)
-    for field in ("theta", "covariance", "start", "iterations", "flags"):
-        np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=1e-9, atol=1e-12)
+    # The float32 model's products round differently in a chunk of 3 than in one of 8 on some CPUs
+    # (rounding_tol): positions agree within the fit's step tolerance, the rest to float32 rounding.
+    np.testing.assert_allclose(a.theta[:, :2], b.theta[:, :2], rtol=0, atol=one.xtol_px)
+    for field in ("theta", "start"):
+        np.testing.assert_allclose(getattr(a, field), getattr(b, field), rtol=1e-5, atol=1e-12)
+    np.testing.assert_array_equal(np.isfinite(a.covariance), np.isfinite(b.covariance))
+    fitted = np.isfinite(a.covariance).all(axis=(1, 2))           # the empty window's is not finite
+    ca, cb = a.covariance[fitted], b.covariance[fitted]
+    d = np.sqrt(np.abs(np.einsum("bii->bi", ca)))                  # each element against sqrt(C_ii C_jj)
+    np.testing.assert_array_less(np.abs(ca - cb), 1e-5 * d[:, :, None] * d[:, None, :])
+    for field in ("iterations", "flags"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field))
     assert a.flags[2] & int(Flag.NO_SIGNAL)

@@ -138,6 +138,8 @@ def test_mle_hard_cases_give_finite_results(mle):
 
 
 def test_mle_batch_of_one_equals_batch_of_many(mle):
+    # Within the fit's step tolerance: the spot model is float32, and BLAS may round a spot's rows in the
+    # batch's product differently from its own (AVX2 CPUs, ~3e-8 px here; tests/estimator/test_contract.py).
     rng = np.random.default_rng(11)
     seidel = rng.uniform(-3.0, 3.0, (5, 5))
     truth = 15.5 + rng.uniform(-3.0, 3.0, (5, 2))
@@ -146,7 +148,7 @@ def test_mle_batch_of_one_equals_batch_of_many(mle):
     many = mle.estimate(windows, seidel, origins)
     for k in (0, 3):
         one = mle.estimate(windows[k:k + 1], seidel[k:k + 1], origins[k:k + 1])
-        np.testing.assert_allclose(one.xy[0], many.xy[k], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(one.xy[0], many.xy[k], rtol=0, atol=mle.xtol_px)
         assert one.flags[0] == many.flags[k]
 
 

@@ -98,7 +98,7 @@ def test_weighted_nll_is_the_weighted_mean_of_the_per_spot_terms():
     scale = torch.tensor(0.5, dtype=torch.float64)
     weight = torch.tensor([2.0, 0.5, 1.0, 1.0, 1.5, 0.0], dtype=torch.float64)
     one_by_one = [float(gaussian_nll(pred[i:i + 1], target[i:i + 1], scale)) for i in range(6)]
-    assert abs(float(gaussian_nll(pred, target, scale, weight=weight)) - float(np.dot(weight, one_by_one)) / 6) < 1e-12
+    assert abs(float(gaussian_nll(pred, target, scale, weight=weight)) - float(np.dot(weight.numpy(), one_by_one)) / 6) < 1e-12
     assert abs(float(gaussian_nll(pred, target, scale, weight=torch.ones(6, dtype=torch.float64)))
                - float(gaussian_nll(pred, target, scale))) < 1e-12
 
