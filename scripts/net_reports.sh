@@ -3,7 +3,8 @@
 # (scripts/release_checkpoint.py; docs/network.md "The shipped net"). In order:
 #   the sigma calibration for the new bytes (net.sigma-calibration.json), the pinned-accuracy fixture,
 #   the evaluation of the paper's test split (docs/benchmarks/accuracy-vs-time.*) and of the extended set's
-#   (docs/benchmarks/extended/), both again with net in bfloat16 (docs/benchmarks/net-bfloat16/), the four
+#   (docs/benchmarks/extended/), both again with net in bfloat16 on a CPU that has it natively
+#   (docs/benchmarks/net-bfloat16/), the four
 #   field azimuths (docs/benchmarks/azimuth.*), the rendered bench's
 #   spacing (docs/benchmarks/spacing*), ONNX parity and throughput of net and net-paper in one session
 #   (docs/benchmarks/onnx-throughput.*, onnx-net-paper/), and the diagnostics docs/network.md quotes
@@ -31,19 +32,25 @@ step evaluate doublespot evaluate --data data/ds50k --split test --threads 2 --s
 step evaluate-extended doublespot evaluate --data data/ds-ext150k --split test \
     --estimators net,net-notoken,cog,atcog,windowed,gfit,atcog-mc,net-paper --threads 2 --sensitivity-n 500 \
     --conditions-n 0 --seed 0 --out docs/benchmarks/extended
-# net with precision="bfloat16" (NetPredictor): its accuracy on both test sets beside net-paper's float32 run
+# net with precision="bfloat16" (NetPredictor): its accuracy on both test sets beside net-paper's float32 run,
+# on a CPU with native bfloat16 only (AVX512-BF16 or AMX), where NetPredictor refuses it otherwise
+bf16=$(python -c "import torch; from estimator.net.predict import native_bfloat16; print(int(native_bfloat16(torch.device('cpu'))))")
+if [ "$bf16" = 1 ]; then
 step evaluate-bfloat16 doublespot evaluate --data data/ds50k --split test --estimators net,net-paper \
     --set net.precision=bfloat16 --threads 2 --sensitivity-n 500 --conditions-n 0 --seed 0 --no-figures \
     --out docs/benchmarks/net-bfloat16
 step evaluate-bfloat16-extended doublespot evaluate --data data/ds-ext150k --split test --estimators net \
     --set net.precision=bfloat16 --threads 2 --sensitivity-n 500 --conditions-n 0 --seed 0 --no-figures \
     --out docs/benchmarks/net-bfloat16/extended
+else
+    echo "== evaluate-bfloat16: skipped, this CPU has no native bfloat16 (docs/benchmarks/net-bfloat16/ keeps the last run's)"
+fi
 step azimuth python scripts/bench_azimuth.py
 step spacing doublespot spacing --quiet
 step onnx-net python scripts/bench_onnx.py --checkpoint "$ck"
 step onnx-net-paper python scripts/bench_onnx.py --checkpoint estimator/net/checkpoints/net-paper.pt \
     --out docs/benchmarks/onnx-net-paper
-step tail-bright python scripts/net_tail_check.py
+step tail-bright python scripts/net_tail_check.py --compare mle
 step tail-faint python scripts/net_tail_check.py --data data/ds50k --snr-min 5 --snr-max 10 --compare mle,net-paper,atcog-mc
 step start python scripts/net_start_check.py
 step symmetry python scripts/net_symmetry_check.py
