@@ -53,7 +53,8 @@ def main(argv: list[str] | None = None) -> int:
     w, s, t, phi = (np.concatenate(parts[k])[:args.n] for k in ("windows", "seidel", "truth_xy", "azimuth_rad"))
     w = w.astype(np.float64)
     xy, _, _ = predictor.predict(w, s, phi)
-    start = prepare(w, s, phi, predictor.pixels_per_lambda_f_over_d)
+    start_input = predictor.model.config.start_input
+    start = prepare(w, s, phi, predictor.pixels_per_lambda_f_over_d, start_input=start_input)
     e_start, e_net = start.start_xy - start.tilt_xy - t, xy - t
     rms = lambda e: float(np.sqrt((e ** 2).sum(axis=1).mean()))  # noqa: E731
     print(f"{args.checkpoint}: {len(w)} test spots below {args.snr_max:g} dB of {args.data}")
@@ -62,17 +63,17 @@ def main(argv: list[str] | None = None) -> int:
         corr = float(np.corrcoef(e_start[:, k], e_net[:, k])[0, 1])
         slope = float(np.polyfit(e_start[:, k], e_net[:, k], 1)[0])
         print(f"{axis}: correlation {corr:.3f}, slope {slope:.3f} of the network's error on the start's")
-    if predictor.model.config.start_input:
+    if start_input:
         import estimator
-        from estimator.net.model import N_CONDITION_ROBUST, START_SCALE_PX, WINDOW_PX
+        from estimator.net.inputs import start_features
+        from estimator.net.model import N_CONDITION_ROBUST
 
         mle = estimator.get("mle").estimate(w, s, azimuth_rad=phi).xy
-        swap = prepare(w, s, phi, predictor.pixels_per_lambda_f_over_d, start_input=True)
-        begin = mle + swap.tilt_xy
-        condition = swap.condition.copy()
-        condition[:, N_CONDITION_ROBUST:] = (begin - (WINDOW_PX - 1) / 2.0) / START_SCALE_PX
-        raw = predictor.forward_prepared(swap.windows, condition)
-        e_swap = begin + raw[:, :2] - swap.tilt_xy - t
+        begin = mle + start.tilt_xy
+        condition = start.condition.copy()
+        condition[:, N_CONDITION_ROBUST:] = start_features(begin)
+        raw = predictor.forward_prepared(start.windows, condition)
+        e_swap = begin + raw[:, :2] - start.tilt_xy - t
         print(f"started at the MLE's position (RMS error {rms(mle - t):.3f} px) instead: network "
               f"{rms(e_swap):.3f} px (with its own start {rms(e_net):.3f} px)")
     return 0

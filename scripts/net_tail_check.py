@@ -103,7 +103,8 @@ def main(argv: list[str] | None = None) -> int:
     result = est.estimate(windows, spots["seidel"], azimuth_rad=azimuth)
     err = result.xy - spots["truth_xy"]
     squared = (err ** 2).sum(axis=1)
-    sigma = bound_at_truth(spots, spot_model(dataset_config(dict(data.manifest.config))))
+    config = dataset_config(dict(data.manifest.config))
+    sigma = bound_at_truth(spots, spot_model(config))
     crlb = float(np.sqrt((sigma ** 2).sum(axis=1).mean()))
     rms = float(np.sqrt(squared.mean()))
     print(f"{args.estimator} on {len(squared)} test spots of {args.data}, {args.snr_min:g}-{args.snr_max:g} dB: "
@@ -126,9 +127,9 @@ def main(argv: list[str] | None = None) -> int:
     for name, other in others.items():
         xy = other.estimate(windows, spots["seidel"], azimuth_rad=azimuth).xy
         other_errors[name] = np.sqrt(((xy - spots["truth_xy"]) ** 2).sum(axis=1))
-    p = float(dataset_config(dict(data.manifest.config)).pixels_per_lambda_f_over_d)
     phi = np.zeros(len(squared)) if azimuth is None else azimuth
-    light = spots["truth_xy"] + tilt_shift_px(spots["seidel"], phi, p) - (windows.shape[-1] - 1) / 2.0
+    tilt = tilt_shift_px(spots["seidel"], phi, float(config.pixels_per_lambda_f_over_d))
+    light = spots["truth_xy"] + tilt - (windows.shape[-1] - 1) / 2.0
     band_of = np.abs(light).max(axis=1)
     print("| light's offset from the centre px | spots | RMS / their bound | share of the squared error"
           + "".join(f" | {n} RMS / bound" for n in other_errors) + " |")

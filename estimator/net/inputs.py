@@ -84,6 +84,12 @@ def tilt_shift_px(seidel: np.ndarray, azimuth_rad: np.ndarray, pixels_per_lambda
     return (pixels_per_lambda_f_over_d / math.pi) * np.stack([s5 * np.cos(phi), s5 * np.sin(phi)], axis=1)
 
 
+def start_features(start_xy: np.ndarray) -> np.ndarray:
+    """``(B, 2)`` start features of window positions ``start_xy`` (px): their offset from the window centre
+    in units of :data:`~estimator.net.model.START_SCALE_PX`."""
+    return (np.asarray(start_xy, dtype=np.float64) - (WINDOW_PX - 1) / 2.0) / START_SCALE_PX
+
+
 def prepare(windows: np.ndarray, priors: np.ndarray, azimuth_rad: np.ndarray,
             pixels_per_lambda_f_over_d: float, start_input: bool = False) -> RobustInputs:
     """The robust design's inputs (module notes) for validated float64 ``(B, 32, 32)`` windows in e-,
@@ -101,7 +107,7 @@ def prepare(windows: np.ndarray, priors: np.ndarray, azimuth_rad: np.ndarray,
     frame = seidel_coefficients(np.asarray(priors, dtype=np.float64), np.asarray(azimuth_rad, dtype=np.float64))
     parts = [frame[:, :N_ABERRATION], level]
     if start_input:
-        parts.append((start - (WINDOW_PX - 1) / 2.0) / START_SCALE_PX)
+        parts.append(start_features(start))
     condition = np.concatenate(parts, axis=1)
     assert condition.shape[1] == N_CONDITION_ROBUST + (N_START if start_input else 0)
     prepared = (w - background[:, None, None]) / amplitude[:, None, None]

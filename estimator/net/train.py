@@ -49,6 +49,7 @@ from estimator.net.data import (
 from estimator.net.model import (
     N_ABERRATION,
     N_CONDITION_ROBUST,
+    N_START,
     START_SCALE_PX,
     WINDOW_PX,
     AberrationConditionedNet,
@@ -247,9 +248,9 @@ def edge_weights(condition: torch.Tensor, edge_weight: float, edge_px: float) ->
 def edge_mask(condition: torch.Tensor, edge_px: float) -> torch.Tensor:
     """``(n,)`` bool: the robust start (the start features of ``condition``, ``(n, 10)``) lies more than
     ``edge_px`` from the window centre on either axis."""
-    if condition.shape[1] != N_CONDITION_ROBUST + 2:
+    if condition.shape[1] != N_CONDITION_ROBUST + N_START:
         raise ValueError(f"condition: {condition.shape[1]} columns; the edge weight needs the start features "
-                         f"({N_CONDITION_ROBUST + 2})")
+                         f"({N_CONDITION_ROBUST + N_START})")
     return condition[:, N_CONDITION_ROBUST:].abs().amax(dim=1) * START_SCALE_PX > edge_px
 
 
