@@ -31,10 +31,11 @@ DEFAULT_NOISELESS_TOL_PX = 0.05
 # The network runs in float32: torch's CPU kernels block a batch of one differently from a batch of
 # many, which changes the rounding of a bias of a few px by ~1e-7 px (float32 eps times the bias scale
 # and the accumulation depth); 1e-5 px bounds that with a margin. The MLE evaluates the spot model in
-# float32 (Numerics.dtype) through one BLAS product per batch (estimator.forward.ShiftForward). On an
-# AVX2 CPU without AVX-512, BLAS rounds one spot's rows differently when they sit in the product of a
-# batch of six (up to 3e-8 of the intensities, measured), and the fitted positions below differ by up to
-# 1.4e-7 px (none on an AVX-512 CPU); a fit that then stops one step earlier or later differs by less
+# float32 (Numerics.dtype) through BLAS products over the batch (its default forward model,
+# estimator.forward.GridForward). On an AVX2 CPU without AVX-512, BLAS rounds one spot's rows
+# differently when they sit in the product of a batch of six (up to 3e-8 in the model's intensities,
+# normalised to unit energy; measured), and the fitted positions below differ by up to 1.4e-7 px (none
+# on an AVX-512 CPU); a fit that then stops one step earlier or later differs by less
 # than its step tolerance, xtol_px (1e-5 px, batch_tolerance). Everything else is float64: 1e-12.
 BATCH_TOL_PX = {"net": 1e-5, "net-paper": 1e-5, "net-notoken": 1e-5}
 

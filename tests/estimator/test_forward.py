@@ -20,8 +20,8 @@ FOUR_PI = 4 * math.pi
 
 def rounding_tol(dtype: str, scale: float) -> float:
     """How far two evaluations of the same products in another batching may differ: BLAS rounds a spot's
-    rows in a product of another shape differently on some CPUs (AVX2 without AVX-512, measured up to 1e-6
-    of the peak in float32 and 1e-15 in float64), so "the same bytes" holds only to the dtype's rounding."""
+    rows in a product of another shape differently on some CPUs (AVX2 without AVX-512: measured up to 1e-7
+    of the peak in float32 and 2e-16 in float64 below), so "the same bytes" holds only to the dtype's rounding."""
     return (1e-5 if dtype == "float32" else 1e-12) * scale
 
 
