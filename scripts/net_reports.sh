@@ -7,7 +7,8 @@
 #   (docs/benchmarks/net-bfloat16/), the four
 #   field azimuths (docs/benchmarks/azimuth.*), the rendered bench's
 #   spacing (docs/benchmarks/spacing*), ONNX parity and throughput of net and net-paper in one session
-#   (docs/benchmarks/onnx-throughput.*, onnx-net-paper/), and the diagnostics docs/network.md quotes
+#   (docs/benchmarks/onnx-throughput.*, with net's rate against net-paper's interleaved in one process, and
+#   onnx-net-paper/), and the diagnostics docs/network.md quotes
 #   (tail, start, symmetry, prior error), whose printed tables are kept in LOG_DIR.
 # Usage: scripts/net_reports.sh [LOG_DIR]      (default out/net-reports; about 30 min on 2 quiet cores)
 # Needs data/ds50k, data/ds-ext150k (the commands in README.md "The synthetic data set") and data/azimuth
@@ -47,7 +48,7 @@ else
 fi
 step azimuth python scripts/bench_azimuth.py
 step spacing doublespot spacing --quiet
-step onnx-net python scripts/bench_onnx.py --checkpoint "$ck"
+step onnx-net python scripts/bench_onnx.py --checkpoint "$ck" --baseline estimator/net/checkpoints/net-paper.pt
 step onnx-net-paper python scripts/bench_onnx.py --checkpoint estimator/net/checkpoints/net-paper.pt \
     --out docs/benchmarks/onnx-net-paper
 step tail-bright python scripts/net_tail_check.py --compare mle

@@ -11,6 +11,8 @@ pytest.importorskip("onnxruntime")
 from benchmarks.onnx_throughput import (  # noqa: E402
     PAPER_EDGE_PROJECTION,
     benchmark_report,
+    main,
+    measure_ratio,
     measure_throughput,
     throughput_markdown,
 )
@@ -105,3 +107,69 @@ def test_throughput_of_a_robust_network_feeds_its_whole_condition(tmp_path, star
     records = measure_throughput(model, path, batches=(1, 4), threads=(1,), rng=np.random.default_rng(0),
                                  budget_s=0.02, min_calls=2, warmup=1)
     assert len(records) == 2 * len(BACKENDS) and all(r["spots_per_s"] > 0 for r in records)
+
+
+def test_ratio_records_pair_two_networks_and_restore_torch_threads(tiny, tmp_path):
+    """The interleaved comparison gives one record per (backend, threads) whose ratio lies within its range
+    and whose median rates are positive; a robust network can be timed against a paper one, each fed its
+    own condition; torch's thread count is what it was before."""
+    model, path = tiny
+    torch.manual_seed(2)
+    config = NetConfig(conv_channels=(4, 4, 8, 8, 8, 8), head_widths=(16, 8), design="robust", start_input=True,
+                       conv_dropout=0.0, head_dropout=0.0)
+    robust = AberrationConditionedNet(config, NORM).eval()
+    robust_path = export_onnx(robust, tmp_path / "robust.onnx")
+    before = torch.get_num_threads()
+    records = measure_ratio(robust, robust_path, model, path, batch=4, threads=(1, 2), rng=np.random.default_rng(0),
+                            rounds=3, calls=1, warmup=1)
+    assert torch.get_num_threads() == before
+    assert {(r["backend"], r["threads"]) for r in records} == {(b, t) for b in BACKENDS for t in (1, 2)}
+    for r in records:
+        assert r["rounds"] == 3 and r["calls"] == 1 and r["batch"] == 4
+        assert r["ratio_min"] <= r["ratio"] <= r["ratio_max"]
+        assert r["spots_per_s"] > 0 and r["baseline_spots_per_s"] > 0
+
+
+def test_ratio_refuses_bad_cases(tiny):
+    model, path = tiny
+    with pytest.raises(ValueError, match="rng"):
+        measure_ratio(model, path, model, path)
+    for name in ("batch", "rounds", "calls"):
+        with pytest.raises(ValueError, match=name):
+            measure_ratio(model, path, model, path, rng=np.random.default_rng(0), **{name: 0})
+
+
+def test_report_with_a_baseline_renders_its_ratio_table(tiny, tmp_path):
+    model, _ = tiny
+    report = benchmark_report(model, "tiny", tmp_path / "tiny.onnx", "python scripts/bench_onnx.py",
+                              np.random.default_rng(1), batches=(1, 2), threads=(1,), budget_s=0.01, n_parity=8,
+                              n_spots=3, baseline=(model, "tiny again", None), ratio_rounds=2)
+    base = report["baseline"]
+    assert base["model"] == "tiny again" and base["batch"] == 2 and base["rounds"] == 2
+    assert len(base["ratios"]) == len(BACKENDS)
+    text = throughput_markdown(report)
+    assert "## Against the baseline, interleaved in this process" in text and "Baseline: tiny again." in text
+    assert "baseline" not in benchmark_report(model, "tiny", tmp_path / "t2.onnx", "c", np.random.default_rng(1),
+                                              batches=(1,), threads=(1,), budget_s=0.01, n_parity=8, n_spots=3)
+
+
+@pytest.mark.parametrize("argv, field", [
+    (["--batch", "0"], "--batch"), (["--threads", "0"], "--threads"), (["--budget-s", "0"], "--budget-s"),
+    (["--ratio-rounds", "0"], "--ratio-rounds"),
+])
+def test_command_refuses_bad_arguments_in_one_line(argv, field, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv + ["--out", str(tmp_path)])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert field in err
+    assert not any(tmp_path.iterdir())
+
+
+def test_command_refuses_a_missing_baseline_in_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["--baseline", str(tmp_path / "none.pt"), "--out", str(tmp_path / "out")])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("bench_onnx:") and "none.pt" in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "out").exists()
