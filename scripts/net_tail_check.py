@@ -2,14 +2,17 @@
 """Where a network's squared error sits: the share carried by its worst spots in one SNR range, and who they are.
 
 For the test spots of a data set with peak SNR in ``[--snr-min, --snr-max)`` dB, prints the RMS and median
-error of the estimator's position, the share of the summed squared error carried by the worst 0.1 / 0.5 /
-1 / 2 / 5 % of the spots with the RMS of the rest, the RMS against the bound per quartile of the prior's
-norm ``|S|`` and per band of the offset of the spot's light (the truth moved by the tilt) from the
-window centre (the larger axis), and the worst ``--show`` spots (error, sigma, largest ``|S_i|``, offset of the truth from the
-window centre). With ``--compare mle,net-paper`` the same spots are also estimated by those estimators
-(same priors and azimuths), whose error on each listed spot and RMS on the worst 0.5 % of the spots are
-printed beside the estimator's: whether another estimator locates the spots this one misses. A median
-near the bound with an RMS far above it means a heavy tail, not a uniformly imprecise estimator.
+error of the estimator's position, the share of the summed squared error carried by the worst 0.1 / 0.5 / 1
+/ 2 / 5 % of the spots with the RMS of the rest, the RMS against the bound per quartile of the prior's norm
+``|S|`` and per band of the offset of the spot's light (the truth moved by the tilt) from the window centre
+(the larger axis; with the error's mean and RMS along the offset's direction, radial, and its RMS across it,
+tangential: where part of the light falls outside the window, whether the estimator is biased towards the
+centre or scatters along the cut direction; and, for an estimator with a sigma, the fraction of per-axis
+errors within one sigma), and the worst ``--show`` spots (error, sigma, largest ``|S_i|``, offset of the
+truth from the window centre). With ``--compare mle,net-paper`` the same spots are also estimated by those
+estimators (same priors and azimuths), whose error on each listed spot and RMS on the worst 0.5 % of the
+spots are printed beside the estimator's: whether another estimator locates the spots this one misses. A
+median near the bound with an RMS far above it means a heavy tail, not a uniformly imprecise estimator.
 
     python scripts/net_tail_check.py [--data data/ds-ext150k] [--snr-min 30] [--snr-max 100] [--n 3000]
         [--estimator net] [--set net.checkpoint=PATH] [--show 10] [--compare mle,net-paper]
@@ -44,6 +47,19 @@ def tail_shares(squared: "np.ndarray", shares=SHARES) -> list[tuple[float, float
         rest = order[k:]
         out.append((q, float(order[:k].sum() / total), float(np.sqrt(rest.mean())) if rest.size else float("nan")))
     return out
+
+
+def radial_components(err: "np.ndarray", offset: "np.ndarray") -> tuple["np.ndarray", "np.ndarray"]:  # noqa: F821
+    """Per spot, the error ``(B, 2)`` along the unit vector of ``offset`` ``(B, 2)`` (radial: positive
+    away from the window centre) and across it (tangential, positive counter-clockwise); where the offset is
+    0, along x and y."""
+    import numpy as np
+
+    norm = np.linalg.norm(offset, axis=1, keepdims=True)
+    unit = np.where(norm > 0, offset / np.where(norm > 0, norm, 1.0), np.array([[1.0, 0.0]]))
+    radial = (err * unit).sum(axis=1)
+    tangential = err[:, 1] * unit[:, 0] - err[:, 0] * unit[:, 1]
+    return radial, tangential
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -131,9 +147,12 @@ def main(argv: list[str] | None = None) -> int:
     tilt = tilt_shift_px(spots["seidel"], phi, float(config.pixels_per_lambda_f_over_d))
     light = spots["truth_xy"] + tilt - (windows.shape[-1] - 1) / 2.0
     band_of = np.abs(light).max(axis=1)
+    radial, tangential = radial_components(err, light)
+    within = None if result.sigma_xy is None else np.abs(err) <= result.sigma_xy
     print("| light's offset from the centre px | spots | RMS / their bound | share of the squared error"
+          + " | radial mean, RMS px | tangential RMS px" + ("" if within is None else " | coverage 1 sigma")
           + "".join(f" | {n} RMS / bound" for n in other_errors) + " |")
-    print("|---|---|---|---" + "|---" * len(other_errors) + "|")
+    print("|---|---|---|---|---|---" + ("" if within is None else "|---") + "|---" * len(other_errors) + "|")
     for lo, hi in OFFSET_BANDS:
         mask = (band_of >= lo) & (band_of < hi)
         if not mask.any():
@@ -141,7 +160,9 @@ def main(argv: list[str] | None = None) -> int:
         bound2 = float((sigma[mask] ** 2).sum(axis=1).mean())
         cols = "".join(f" | {np.sqrt((e[mask] ** 2).mean() / bound2):.2f}" for e in other_errors.values())
         print(f"| {lo:g}-{hi:g} | {int(mask.sum())} | {np.sqrt(squared[mask].mean() / bound2):.2f} | "
-              f"{squared[mask].sum() / squared.sum():.2f}{cols} |")
+              f"{squared[mask].sum() / squared.sum():.2f} | {radial[mask].mean():+.4f}, "
+              f"{np.sqrt((radial[mask] ** 2).mean()):.4f} | {np.sqrt((tangential[mask] ** 2).mean()):.4f}"
+              + ("" if within is None else f" | {within[mask].mean():.3f}") + f"{cols} |")
     worst = np.argsort(-squared)
     if other_errors:
         k = worst_count(0.005, len(squared))

@@ -20,3 +20,16 @@ def test_an_unknown_estimator_to_compare_is_refused_in_one_line_before_any_data_
     assert module.main(["--data", str(tmp_path / "absent"), "--compare", "mle,no-such-estimator"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("net_tail_check:") and "no-such-estimator" in err and "\n" not in err
+
+
+def test_radial_components_split_the_error_along_and_across_the_offset():
+    """An error along the offset is all radial (positive outwards), one across it all tangential, and the
+    split keeps the error's length (tangential positive counter-clockwise); a zero offset falls back to the
+    x and y axes."""
+    module = load_script("net_tail_check")
+    offset = np.array([[3.0, 4.0], [3.0, 4.0], [-2.0, 0.0], [0.0, 0.0]])
+    err = np.array([[0.6, 0.8], [-0.8, 0.6], [0.5, 0.0], [0.1, -0.2]])
+    radial, tangential = module.radial_components(err, offset)
+    np.testing.assert_allclose(radial, [1.0, 0.0, -0.5, 0.1], atol=1e-15)
+    np.testing.assert_allclose(tangential, [0.0, 1.0, 0.0, -0.2], atol=1e-15)
+    np.testing.assert_allclose(radial ** 2 + tangential ** 2, (err ** 2).sum(axis=1), rtol=1e-14)
