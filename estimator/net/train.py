@@ -332,24 +332,34 @@ def _device(name: str) -> torch.device:
 
 
 def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = True, robust: bool | None = None,
-                  nll_beta: float = 0.0) -> None:
+                  nll_beta: float = 0.0, start: tuple[float, float] | None = None, edge_weight: float = 1.0) -> None:
     """Loss and RMSE per epoch. A robust run (epoch records with ``val_nll``) plots its training loss on a
-    linear axis (it is negative; the beta-NLL when ``nll_beta > 0``, labelled so) with the validation's plain
-    Gaussian NLL beside it, and the RMSE of the position offset."""
+    linear axis (it is negative; the beta-NLL when ``nll_beta > 0`` and the weighted loss when
+    ``edge_weight != 1``, :attr:`TrainConfig.edge_weight`, labelled so) with the validation's plain,
+    unweighted Gaussian NLL beside it, and the RMSE of the position offset. ``start`` = (validation RMSE,
+    validation score) of the checkpoint a ``--init`` run started from (the score is the NLL for a robust
+    run), drawn at epoch 0 and joined to the validation curve, so a stage of one epoch shows what it
+    changed."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     epochs = [h["epoch"] + 1 for h in history]
+    init_rmse, init_score = start if start is not None else (None, None)
     robust = any("val_nll" in h for h in history) if robust is None else robust
     fig, (ax_loss, ax_rmse) = plt.subplots(1, 2, figsize=(10, 4))
     if robust:
-        train = f"train (beta-NLL, beta {nll_beta:g})" if nll_beta > 0 else "train"
+        parts = ([f"beta-NLL, beta {nll_beta:g}"] if nll_beta > 0 else []) + (
+            [f"edge weight {edge_weight:g}"] if edge_weight != 1.0 else [])
+        train = f"train ({', '.join(parts)})" if parts else "train"
         ax_loss.plot(epochs, [h["train_loss"] for h in history], "o-", label=train)
         if any("val_nll" in h for h in history):
-            ax_loss.plot(epochs, [h.get("val_nll", float("nan")) for h in history], "s-",
+            x0, y0 = ([0], [init_score]) if init_score is not None else ([], [])
+            ax_loss.plot(x0 + epochs, y0 + [h.get("val_nll", float("nan")) for h in history], "s-",
                          label="validation (Gaussian NLL)")
+            if x0:
+                ax_loss.plot(x0, y0, "kD", label="validation, starting checkpoint")
         ax_loss.set(xlabel="epoch", ylabel="loss per spot (both axes)",
                     title="Loss (Gaussian NLL" + (", beta-weighted in training)" if nll_beta > 0 else ")"))
         ax_loss.legend()
@@ -358,7 +368,10 @@ def _write_curves(history: list[dict[str, Any]], path: Path, dropout: bool = Tru
         ax_loss.set(xlabel="epoch", ylabel="training loss (MSE / bias_scale^2)", title="Loss (eq. 5)")
     train_label = "train (dropout on)" if dropout else "train"
     ax_rmse.semilogy(epochs, [h["train_rmse_px"] for h in history], "o-", label=train_label)
-    ax_rmse.semilogy(epochs, [h["val_rmse_px"] for h in history], "s-", label="validation")
+    x0, y0 = ([0], [init_rmse]) if init_rmse is not None else ([], [])
+    ax_rmse.semilogy(x0 + epochs, y0 + [h["val_rmse_px"] for h in history], "s-", label="validation")
+    if x0:
+        ax_rmse.semilogy(x0, y0, "kD", label="validation, starting checkpoint")
     what = "offset (position)" if robust else "CoG bias"
     ax_rmse.set(xlabel="epoch", ylabel=f"{what} RMSE (px)", title=f"RMSE of the predicted {what}")
     ax_rmse.legend()
@@ -650,7 +663,7 @@ def _run(config: TrainConfig, state: dict | None, device: torch.device, out_dir:
             save_checkpoint(checkpoint, out_dir / BEST)
         _log(log_path, record)
         _write_curves(history, out_dir / CURVES, any(getattr(config.net, k) > 0 for k in DROPOUT_FIELDS), robust,
-                      config.nll_beta)
+                      config.nll_beta, None if init_val is None else (init_val, init_score), config.edge_weight)
         if config.progress:
             tqdm.write(f"epoch {epoch + 1}: loss {record['train_loss']:.4g}, val RMSE {val_rmse:.4g} px "
                        f"(best {best_rmse:.4g} at {best_epoch + 1}), {last_epoch_s:.0f} s")

@@ -269,3 +269,38 @@ def test_onnx_export_of_a_robust_network_gives_the_same_positions_sigma_and_flag
     assert report["ok"] and report["n"] == 16
     with pytest.raises(ValueError, match="priors"):
         onnx_net.predict(samples["windows"], np.full((16, 5), np.nan))
+
+
+def test_curves_of_a_run_from_a_checkpoint_start_at_its_validation(tmp_path, monkeypatch):
+    """A run started from a checkpoint draws that checkpoint's validation RMSE and NLL at epoch 0, joined to
+    the validation curves, so a one-epoch stage shows what it changed; a run from scratch starts at epoch 1."""
+    import estimator.net.train as train_module
+
+    figures = []
+    monkeypatch.setattr(train_module, "save_figure", lambda fig, path, **kw: figures.append(fig))
+    history = [{"epoch": 0, "train_loss": -5.3, "train_rmse_px": 0.26, "val_rmse_px": 0.25, "val_nll": -5.54}]
+    train_module._write_curves(history, tmp_path / "c.png", dropout=False, robust=True, start=(0.255, -5.539))
+    train_module._write_curves(history, tmp_path / "d.png", dropout=False, robust=True)
+    with_start, scratch = figures
+    loss, rmse = with_start.axes
+    val_nll = next(line for line in loss.lines if line.get_label() == "validation (Gaussian NLL)")
+    val_rmse = next(line for line in rmse.lines if line.get_label() == "validation")
+    np.testing.assert_array_equal(val_nll.get_xdata(), [0, 1])
+    np.testing.assert_array_equal(val_nll.get_ydata(), [-5.539, -5.54])
+    np.testing.assert_array_equal(val_rmse.get_ydata(), [0.255, 0.25])
+    assert "validation, starting checkpoint" in [line.get_label() for line in rmse.lines]
+    loss, rmse = scratch.axes
+    assert all(list(line.get_xdata()) == [1] for line in loss.lines + rmse.lines)
+    assert "validation, starting checkpoint" not in [line.get_label() for ax in scratch.axes for line in ax.lines]
+
+
+def test_curves_label_a_weighted_training_loss(tmp_path, monkeypatch):
+    import estimator.net.train as train_module
+
+    figures = []
+    monkeypatch.setattr(train_module, "save_figure", lambda fig, path, **kw: figures.append(fig))
+    history = [{"epoch": 0, "train_loss": -5.3, "train_rmse_px": 0.26, "val_rmse_px": 0.25, "val_nll": -5.54}]
+    for beta, weight in ((0.0, 1.0), (0.0, 3.0), (0.5, 3.0)):
+        train_module._write_curves(history, tmp_path / "c.png", robust=True, nll_beta=beta, edge_weight=weight)
+    labels = [fig.axes[0].lines[0].get_label() for fig in figures]
+    assert labels == ["train", "train (edge weight 3)", "train (beta-NLL, beta 0.5, edge weight 3)"]
