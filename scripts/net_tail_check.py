@@ -145,14 +145,16 @@ def main(argv: list[str] | None = None) -> int:
         other_errors[name] = np.sqrt(((xy - spots["truth_xy"]) ** 2).sum(axis=1))
     phi = np.zeros(len(squared)) if azimuth is None else azimuth
     tilt = tilt_shift_px(spots["seidel"], phi, float(config.pixels_per_lambda_f_over_d))
-    light = spots["truth_xy"] + tilt - (windows.shape[-1] - 1) / 2.0
+    centre = (windows.shape[-1] - 1) / 2.0
+    light = spots["truth_xy"] + tilt - centre
     band_of = np.abs(light).max(axis=1)
     radial, tangential = radial_components(err, light)
     within = None if result.sigma_xy is None else np.abs(err) <= result.sigma_xy
-    print("| light's offset from the centre px | spots | RMS / their bound | share of the squared error"
-          + " | radial mean, RMS px | tangential RMS px" + ("" if within is None else " | coverage 1 sigma")
-          + "".join(f" | {n} RMS / bound" for n in other_errors) + " |")
-    print("|---|---|---|---|---|---" + ("" if within is None else "|---") + "|---" * len(other_errors) + "|")
+    columns = (["light's offset from the centre px", "spots", "RMS / their bound", "share of the squared error",
+                "radial mean, RMS px", "tangential RMS px"] + ([] if within is None else ["coverage 1 sigma"])
+               + [f"{n} RMS / bound" for n in other_errors])
+    print("| " + " | ".join(columns) + " |")
+    print("|" + "---|" * len(columns))
     for lo, hi in OFFSET_BANDS:
         mask = (band_of >= lo) & (band_of < hi)
         if not mask.any():
@@ -174,7 +176,6 @@ def main(argv: list[str] | None = None) -> int:
               + "; on all: " + ", ".join(f"{n} {v:.4f} px ({v / crlb:.2f} x)" for n, v in rms_all.items()))
     extra = "".join(f" | {n} error px" for n in other_errors)
     print(f"worst {args.show}: error px | sigma x, y px | largest |S_i| rad | truth - centre px | flags{extra}")
-    centre = (spots["windows"].shape[-1] - 1) / 2.0
     for i in worst[:args.show]:
         s = "-" if result.sigma_xy is None else f"{result.sigma_xy[i, 0]:.3f}, {result.sigma_xy[i, 1]:.3f}"
         off = spots["truth_xy"][i] - centre
