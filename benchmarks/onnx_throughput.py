@@ -74,14 +74,10 @@ def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, b
         ``spots_per_s`` = batch / median, ``latency_ms`` = median per call in ms. torch's thread count is
         restored afterwards.
     """
-    if rng is None:
-        raise ValueError("rng: an explicit numpy.random.Generator is required")
+    _check_rng_threads(rng, threads)
     for b in batches:
         if b < 1:
             raise ValueError(f"batches: {b} must be >= 1")
-    for t in threads:
-        if t < 1:
-            raise ValueError(f"threads: {t} must be >= 1")
     net = _cpu_eval(model)
     windows, priors = _inputs(net, max(batches), rng)
     saved = torch.get_num_threads()
@@ -100,6 +96,15 @@ def measure_throughput(model: AberrationConditionedNet, onnx_path: str | Path, b
     finally:
         torch.set_num_threads(saved)
     return records
+
+
+def _check_rng_threads(rng: np.random.Generator | None, threads: tuple[int, ...]) -> None:
+    """The checks both timings share: an explicit generator, thread counts >= 1 (``ValueError``)."""
+    if rng is None:
+        raise ValueError("rng: an explicit numpy.random.Generator is required")
+    for t in threads:
+        if t < 1:
+            raise ValueError(f"threads: {t} must be >= 1")
 
 
 def _cpu_eval(model: AberrationConditionedNet) -> AberrationConditionedNet:
@@ -167,14 +172,10 @@ def measure_ratio(model: AberrationConditionedNet, onnx_path: str | Path, baseli
         ``baseline_spots_per_s`` (median over the rounds), ``rounds``, ``calls`` and ``batch``. torch's
         thread count is restored afterwards.
     """
-    if rng is None:
-        raise ValueError("rng: an explicit numpy.random.Generator is required")
+    _check_rng_threads(rng, threads)
     for name, value in (("batch", batch), ("rounds", rounds), ("calls", calls)):
         if isinstance(value, bool) or int(value) != value or value < 1:
             raise ValueError(f"{name}: {value!r} must be an integer >= 1")
-    for t in threads:
-        if t < 1:
-            raise ValueError(f"threads: {t} must be >= 1")
     nets = (_cpu_eval(model), _cpu_eval(baseline))
     inputs = [_inputs(net, batch, rng) for net in nets]
     saved = torch.get_num_threads()
