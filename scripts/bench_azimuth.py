@@ -31,7 +31,7 @@ AZIMUTHS = (("0", 0.0), ("pi/4", math.pi / 4), ("pi/2", math.pi / 2), ("2 rad", 
 def _row(report: dict, name: str) -> dict:
     r = report["estimators"][name]
     return {"n": r["n"], "rmse_px": r["rmse_px"], "crlb_px": r["crlb_px"], "rmse_over_crlb": r["rmse_over_crlb"],
-            "coverage_1sigma": r.get("coverage_1sigma"),
+            "rmse_over_crlb_ci95": r.get("rmse_over_crlb_ci95"), "coverage_1sigma": r.get("coverage_1sigma"),
             "by_snr_bin": [{"snr_db_lo": b["snr_db_lo"], "snr_db_hi": b["snr_db_hi"], "n": b["n"],
                             "rmse_over_crlb": b["rmse_over_crlb"], "coverage_1sigma": b.get("coverage_1sigma")}
                            for b in r["by_snr_bin"]]}
@@ -45,10 +45,11 @@ def markdown(result: dict) -> str:
              f"Each row: the test split ({result['rows'][0]['results'][result['estimators'][0]]['n']} spots) of a "
              f"{result['n']}-spot data set of the paper's distribution (seed {result['seed']}) rendered at one field "
              "azimuth; exact priors in the field frame, the azimuth passed to every estimator; the bound at the "
-             "truth. RMSE / CRLB overall, then per 5-dB bin; coverage of the estimator's own one-sigma per axis "
-             "(target 0.683).", ""]
+             "truth. RMSE / CRLB overall (with its 95 % bootstrap interval over the spots, "
+             "`estimator.evaluate.metrics.ratio_interval`), then per 5-dB bin; coverage of the estimator's own "
+             "one-sigma per axis (target 0.683).", ""]
     bins = result["rows"][0]["results"][result["estimators"][0]]["by_snr_bin"]
-    head = ["azimuth", "estimator", "RMSE (px)", "RMSE/CRLB"] + [f"{b['snr_db_lo']:g}-{b['snr_db_hi']:g} dB"
+    head = ["azimuth", "estimator", "RMSE (px)", "RMSE/CRLB", "95 % interval"] + [f"{b['snr_db_lo']:g}-{b['snr_db_hi']:g} dB"
                                                                     for b in bins] + ["coverage"]
     lines += ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for row in result["rows"]:
@@ -58,8 +59,10 @@ def markdown(result: dict) -> str:
                 lines.append(f"| {row['azimuth']} | {name} | skipped: {row['skipped'].get(name, '')} |")
                 continue
             cov = "-" if r["coverage_1sigma"] is None else f"{r['coverage_1sigma']:.3f}"
-            lines.append("| " + " | ".join([row["azimuth"], name, f"{r['rmse_px']:.4f}", f"{r['rmse_over_crlb']:.3f}"]
-                                           + [f"{b['rmse_over_crlb']:.2f}" for b in r["by_snr_bin"]] + [cov]) + " |")
+            ci = r.get("rmse_over_crlb_ci95")
+            ci_text = "-" if ci is None else f"{ci[0]:.2f}-{ci[1]:.2f}"
+            cells = [row["azimuth"], name, f"{r['rmse_px']:.4f}", f"{r['rmse_over_crlb']:.3f}", ci_text]
+            lines.append("| " + " | ".join(cells + [f"{b['rmse_over_crlb']:.2f}" for b in r["by_snr_bin"]] + [cov]) + " |")
     return "\n".join(lines) + "\n"
 
 

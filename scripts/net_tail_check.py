@@ -2,10 +2,11 @@
 """Where a network's squared error sits: the share carried by its worst spots in one SNR range, and who they are.
 
 For the test spots of a data set with peak SNR in ``[--snr-min, --snr-max)`` dB, prints the RMS and median
-error of the estimator's position, the share of the summed squared error carried by the worst 0.1 / 0.5 / 1
-/ 2 / 5 % of the spots with the RMS of the rest, the RMS against the bound per quartile of the prior's norm
-``|S|`` and per band of the offset of the spot's light (the truth moved by the tilt) from the window centre
-(the larger axis; with the error's mean and RMS along the offset's direction, radial, and its RMS across it,
+error of the estimator's position (the ratio to the bound with its 95 % bootstrap interval,
+``estimator.evaluate.metrics.ratio_interval``), the share of the summed squared error carried by the worst
+0.1 / 0.5 / 1 / 2 / 5 % of the spots with the RMS of the rest, the RMS against the bound per quartile of the
+prior's norm ``|S|`` and per band of the offset of the spot's light (the truth moved by the tilt) from the window
+centre (the larger axis; with the error's mean and RMS along the offset's direction, radial, and its RMS across it,
 tangential: where part of the light falls outside the window, whether the estimator is biased towards the
 centre or scatters along the cut direction; and, for an estimator with a sigma, the fraction of per-axis
 errors within one sigma), and the worst ``--show`` spots (error, sigma, largest ``|S_i|``, offset of the
@@ -86,6 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     import estimator
     from estimator.evaluate.cli import parse_overrides
     from estimator.evaluate.conditions import dataset_config
+    from estimator.evaluate.metrics import ratio_interval
     from estimator.evaluate.runner import bound_at_truth
     from estimator.net.inputs import tilt_shift_px
     from simulator.dataset.generate import spot_model
@@ -123,8 +125,11 @@ def main(argv: list[str] | None = None) -> int:
     sigma = bound_at_truth(spots, spot_model(config))
     crlb = float(np.sqrt((sigma ** 2).sum(axis=1).mean()))
     rms = float(np.sqrt(squared.mean()))
+    ci = ratio_interval(squared, (sigma ** 2).sum(axis=1))
+    ci_text = "" if ci is None else f", 95 % bootstrap interval {ci[0]:.2f}-{ci[1]:.2f}"
     print(f"{args.estimator} on {len(squared)} test spots of {args.data}, {args.snr_min:g}-{args.snr_max:g} dB: "
-          f"RMS {rms:.4f} px ({rms / crlb:.2f} x the bound {crlb:.4f} px), median error {np.median(np.sqrt(squared)):.4f} px")
+          f"RMS {rms:.4f} px ({rms / crlb:.2f} x the bound {crlb:.4f} px{ci_text}), "
+          f"median error {np.median(np.sqrt(squared)):.4f} px")
     print("| worst | share of the squared error | RMS of the rest px | rest / bound |")
     print("|---|---|---|---|")
     for q, share, rest in tail_shares(squared):

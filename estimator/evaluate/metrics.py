@@ -18,7 +18,9 @@ __all__ = [
     "SNR_EDGES_DB",
     "BOUND_MARGIN",
     "BELOW_CRLB_SIGMAS",
+    "BOOTSTRAP_RESAMPLES",
     "error_summary",
+    "ratio_interval",
     "snr_bin_index",
     "by_snr_bin",
     "find_below_crlb",
@@ -35,6 +37,12 @@ bound is above the exact Poisson-Gaussian one by at most ~2.5 % in sigma (``docs
 BELOW_CRLB_SIGMAS = 3.0
 """A ratio counts as below the bound when it is under ``1 - BOUND_MARGIN`` by more than this many of its
 standard errors for an efficient estimator."""
+
+
+BOOTSTRAP_RESAMPLES = 2000
+"""Resamples of the percentile bootstrap behind ``rmse_over_crlb_ci95`` (:func:`ratio_interval`)."""
+
+_BOOTSTRAP_SEED = 0xB0075
 
 
 def _check_errors(err_xy: Any, sigma_xy: Any) -> tuple[np.ndarray, np.ndarray]:
@@ -65,12 +73,14 @@ def error_summary(err_xy: Any, sigma_xy: Any) -> dict[str, Any]:
         (mean errors); ``crlb_px = sqrt(mean(sigma_r^2))``; ``rmse_over_crlb``; ``rmse_over_crlb_se``, the
         standard error of that ratio for an efficient unbiased estimator with Gaussian errors
         (``Var |e|^2 = 2 (sigma_x^4 + sigma_y^4)``, delta method). Values are ``None`` when ``B = 0``; the
-        ratio is ``None`` where the bound is infinite (a spot whose position is not identifiable).
+        ratio is ``None`` where the bound is infinite (a spot whose position is not identifiable);
+        ``rmse_over_crlb_ci95``, the 95 % percentile-bootstrap interval of the ratio over these spots
+        (:func:`ratio_interval`; ``None`` below two spots).
     """
     err, sig = _check_errors(err_xy, sigma_xy)
     n = err.shape[0]
     keys = ("rmse_px", "rmse_x_px", "rmse_y_px", "median_err_px", "p95_err_px", "bias_x_px", "bias_y_px",
-            "crlb_px", "rmse_over_crlb", "rmse_over_crlb_se")
+            "crlb_px", "rmse_over_crlb", "rmse_over_crlb_se", "rmse_over_crlb_ci95")
     out: dict[str, Any] = {"n": int(n), **{k: None for k in keys}}
     if n == 0:
         return out
@@ -91,7 +101,45 @@ def error_summary(err_xy: Any, sigma_xy: Any) -> dict[str, Any]:
     if np.isfinite(bound2) and bound2 > 0:
         out["rmse_over_crlb"] = float(np.sqrt(mse / bound2))
         out["rmse_over_crlb_se"] = 0.5 * float(np.sqrt(2.0 * (sig ** 4).sum()) / s2.sum())
+        out["rmse_over_crlb_ci95"] = ratio_interval(e2, s2)
     return out
+
+
+def ratio_interval(e2: Any, s2: Any, resamples: int = BOOTSTRAP_RESAMPLES,
+                   level: float = 0.95) -> list[float] | None:
+    """Percentile-bootstrap interval ``[lo, hi]`` of ``sqrt(mean(e2) / mean(s2))`` over the spots.
+
+    Unlike ``rmse_over_crlb_se`` (the scatter an efficient estimator with Gaussian errors would show), this
+    is the scatter of the measured ratio itself: the spots are drawn with replacement ``resamples`` times,
+    each spot's squared error ``e2`` with its own bound ``s2``, so a ratio carried by a few large misses gets
+    the wide interval it has. The draws come from a generator seeded by a fixed constant and the number of
+    spots, so the interval is the same on every run and machine. ``None`` for fewer than two spots or a
+    non-finite or zero bound.
+
+    Parameters
+    ----------
+    e2, s2 : array_like
+        ``(B,)`` squared distance errors ``dx^2 + dy^2`` and bounds ``sigma_x^2 + sigma_y^2`` (px^2).
+    """
+    e2 = np.asarray(e2, dtype=np.float64)
+    s2 = np.asarray(s2, dtype=np.float64)
+    if e2.ndim != 1 or s2.shape != e2.shape:
+        raise ValueError(f"e2, s2: shapes {e2.shape}, {s2.shape} must be equal (B,)")
+    if not (isinstance(resamples, int) and resamples >= 10):
+        raise ValueError(f"resamples: {resamples!r} must be an int >= 10")
+    if not 0 < level < 1:
+        raise ValueError(f"level: {level!r} must be in (0, 1)")
+    n = e2.size
+    if n < 2 or not np.all(np.isfinite(s2)) or not s2.sum() > 0:
+        return None
+    rng = np.random.default_rng([_BOOTSTRAP_SEED, n])
+    chunk = max(1, 4_000_000 // n)  # bounds the (chunk, n) index array to ~32 MB
+    ratios = []
+    for start in range(0, resamples, chunk):
+        idx = rng.integers(0, n, size=(min(chunk, resamples - start), n))
+        ratios.append(np.sqrt(e2[idx].mean(axis=1) / s2[idx].mean(axis=1)))
+    lo, hi = np.quantile(np.concatenate(ratios), [(1 - level) / 2, (1 + level) / 2])
+    return [float(lo), float(hi)]
 
 
 def snr_bin_index(snr_db: Any, edges: tuple[float, ...] = SNR_EDGES_DB) -> np.ndarray:

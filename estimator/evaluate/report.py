@@ -1,10 +1,11 @@
 """Writing the accuracy-versus-time report: ``accuracy-vs-time.json`` and its Markdown tables.
 
 The Markdown holds, in this order: the run (data, machine, threads, command); loud warnings for any
-result below the Cramer-Rao bound; the overall table; the Pareto front; the per-SNR-bin table; the prior
-sensitivity; the 18 aberration conditions; the condition-token ablation (``net`` against ``net-notoken``,
-when both ran); the skipped estimators; and, apart and labelled as such, the
-numbers the paper reports (:data:`PAPER_REFERENCE`), which this project does not reproduce here.
+result below the Cramer-Rao bound; the overall table; the Pareto front; the per-SNR-bin table; each
+RMSE / CRLB with its bootstrap interval; the prior sensitivity; the 18 aberration conditions; the
+condition-token ablation (``net`` against ``net-notoken``, when both ran); the skipped estimators; and,
+apart and labelled as such, the numbers the paper reports (:data:`PAPER_REFERENCE`), which this project
+does not reproduce here.
 """
 from __future__ import annotations
 
@@ -14,6 +15,8 @@ from pathlib import Path
 from typing import Any
 
 from simulator.io.atomic import atomic_write_json, atomic_write_text
+
+from .metrics import BOOTSTRAP_RESAMPLES
 
 __all__ = ["PAPER_REFERENCE", "write_json", "format_markdown", "write_markdown"]
 
@@ -78,6 +81,28 @@ def _bin_table(report: dict) -> list[str]:
             r = report["estimators"][name]["by_snr_bin"][k]
             cells.append(f"{_f(r['rmse_px'])} ({_f(r['rmse_over_crlb'], 2)})")
         rows.append(f"| {b['snr_db_lo']:g}-{b['snr_db_hi']:g} | {b['n']} | {_f(b['crlb_px'])} | " + " | ".join(cells) + " |")
+    return rows
+
+
+def _interval(r: dict) -> str:
+    ci = r.get("rmse_over_crlb_ci95")
+    ratio = _f(r["rmse_over_crlb"], 2)
+    return ratio if ci is None else f"{ratio} ({ci[0]:.2f}-{ci[1]:.2f})"
+
+
+def _interval_table(report: dict) -> list[str]:
+    """RMSE / CRLB of every estimator, overall and per bin, with its 95 % bootstrap interval."""
+    names = list(report["estimators"])
+    if not names:
+        return []
+    bins = report["estimators"][names[0]]["by_snr_bin"]
+    rows = [f"RMSE / CRLB (95 % percentile-bootstrap interval over the spots, {BOOTSTRAP_RESAMPLES:,} resamples: "
+            "how far the ratio itself could move on another draw of the same number of spots; a few large misses widen it).", "",
+            "| estimator | overall | " + " | ".join(f"{b['snr_db_lo']:g}-{b['snr_db_hi']:g} dB" for b in bins) + " |",
+            "|" + "---|" * (2 + len(bins))]
+    for name in names:
+        r = report["estimators"][name]
+        rows.append(f"| {name} | {_interval(r)} | " + " | ".join(_interval(b) for b in r["by_snr_bin"]) + " |")
     return rows
 
 
@@ -181,6 +206,10 @@ def format_markdown(report: dict, figures: list[str] | None = None) -> str:
         "## Per SNR bin",
         "",
         *_bin_table(report),
+        "",
+        "## How certain each ratio is",
+        "",
+        *_interval_table(report),
         "",
         "## Prior sensitivity",
         "",

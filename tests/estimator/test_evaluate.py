@@ -25,8 +25,8 @@ from simulator.cli import main
 # The paper's text is not part of the repository: the check below runs where DOUBLESPOT_PAPER names a copy.
 PAPER = Path(os.environ.get("DOUBLESPOT_PAPER", ""))
 ESTIMATOR_KEYS = {"rmse_px", "rmse_x_px", "rmse_y_px", "median_err_px", "p95_err_px", "bias_x_px", "bias_y_px",
-                  "rmse_over_crlb", "spots_per_s", "spots_per_s_single", "flags", "by_snr_bin"}
-BIN_KEYS = {"snr_db_lo", "snr_db_hi", "n", "rmse_px", "crlb_px", "rmse_over_crlb"}
+                  "rmse_over_crlb", "rmse_over_crlb_ci95", "spots_per_s", "spots_per_s_single", "flags", "by_snr_bin"}
+BIN_KEYS = {"snr_db_lo", "snr_db_hi", "n", "rmse_px", "crlb_px", "rmse_over_crlb", "rmse_over_crlb_ci95"}
 FLAG_KEYS = {"no_signal", "fallback", "not_converged", "outside_window", "invalid", "out_of_range", "truncated",
              "misfit", "any"}
 
@@ -94,6 +94,38 @@ def test_error_summary_matches_hand_computed_values():
     assert empty["n"] == 0 and empty["rmse_px"] is None and empty["rmse_over_crlb"] is None
     with pytest.raises(ValueError, match="sigma_xy"):
         metrics.error_summary([[1.0, 1.0]], [[1.0, 1.0], [1.0, 1.0]])
+
+
+def test_ratio_interval_brackets_the_ratio_and_is_reproducible():
+    """Gaussian errors at the bound: the interval holds the ratio, and its width is that of the efficient
+    estimator's standard error (2 x 1.96 se within 25 %); the same spots give the same interval."""
+    rng = np.random.default_rng(3)
+    sig = rng.uniform(0.5, 2.0, size=(4000, 2))
+    err = rng.normal(size=(4000, 2)) * sig
+    s = metrics.error_summary(err, sig)
+    lo, hi = s["rmse_over_crlb_ci95"]
+    assert lo < s["rmse_over_crlb"] < hi
+    assert hi - lo == pytest.approx(2 * 1.96 * s["rmse_over_crlb_se"], rel=0.25)
+    assert metrics.error_summary(err, sig)["rmse_over_crlb_ci95"] == [lo, hi]
+    assert metrics.error_summary(err[:1], sig[:1])["rmse_over_crlb_ci95"] is None
+    assert metrics.error_summary(np.zeros((0, 2)), np.zeros((0, 2)))["rmse_over_crlb_ci95"] is None
+
+
+def test_ratio_interval_is_wide_where_one_miss_carries_the_ratio():
+    """999 spots at the bound and one miss with 1,000 times the squared error: the ratio is sqrt(2), but a
+    resample leaves the miss out about a third of the time (ratio ~1) and holds it 3-4 times in the top
+    2.5 % (ratio ~2-2.2); the efficient estimator's se knows nothing of this."""
+    e2 = np.ones(1000)
+    e2[0] = 1000.0
+    s2 = np.ones(1000)
+    lo, hi = metrics.ratio_interval(e2, s2)
+    assert lo < 1.02 and hi > 1.9
+    assert metrics.ratio_interval(np.ones(1000), s2) == pytest.approx([1.0, 1.0])
+    assert metrics.ratio_interval(e2, np.full(1000, np.inf)) is None
+    with pytest.raises(ValueError, match="resamples"):
+        metrics.ratio_interval(e2, s2, resamples=5)
+    with pytest.raises(ValueError, match="shapes"):
+        metrics.ratio_interval(e2, s2[:10])
 
 
 def test_snr_binning_covers_every_spot_exactly_once():
@@ -262,6 +294,9 @@ def test_evaluate_quick_writes_every_key_for_every_available_estimator(dataset, 
     md = (out / "accuracy-vs-time.md").read_text()
     assert "Reported by the paper, not reproduced here" in md and "Pareto front" in md
     assert "## The condition token (ablation)" in md
+    ci = report["estimators"]["net"]["rmse_over_crlb_ci95"]
+    assert ci[0] <= report["estimators"]["net"]["rmse_over_crlb"] <= ci[1]
+    assert f"| net | {report['estimators']['net']['rmse_over_crlb']:.2f} ({ci[0]:.2f}-{ci[1]:.2f}) |" in md
     for stem in ("pareto", "kde", "cdf", "snr"):
         assert (out / f"accuracy-vs-time-{stem}.png").stat().st_size > 1000
     assert "wrote" in capsys.readouterr().out
